@@ -1,0 +1,24 @@
+//! The crate's top-level error: one variant per module error, each handled once where it is
+//! raised and carried to the caller (the CLI prints it, the wasm bindings turn it into a JS
+//! `Error`).
+
+use crate::geometry::GeometryError;
+use crate::io::IoError;
+use crate::metrics::MetricsError;
+
+/// Any error rpg360 reports.
+#[derive(Debug, thiserror::Error)]
+pub enum Error {
+    /// ERP or cubemap sizes.
+    #[error(transparent)]
+    Geometry(#[from] GeometryError),
+    /// Decoding and encoding files.
+    #[error(transparent)]
+    Io(#[from] IoError),
+    /// Evaluation.
+    #[error(transparent)]
+    Metrics(#[from] MetricsError),
+}
+
+/// Result with the crate's [`Error`].
+pub type Result<T, E = Error> = std::result::Result<T, E>;

@@ -1,0 +1,264 @@
+//! Decoding and encoding of the files rpg360 reads and writes, from and to bytes (so the same
+//! code serves the CLI, the web page and the npm package): panoramas (PNG/JPEG), depth as
+//! `.npy` float32 metres or uint16 PNG millimetres, normals as `.npy` float32 H×W×3.
+
+use std::io::Cursor;
+
+use glam::Vec3;
+use image::{ImageFormat, ImageReader, Limits};
+use npyz::WriterBuilder;
+
+use crate::geometry::{ErpGrid, GeometryError, Image, MAX_ERP_HEIGHT};
+
+/// Errors of reading or writing files.
+#[derive(Debug, thiserror::Error)]
+pub enum IoError {
+    /// The bytes are not a PNG or JPEG image we can decode.
+    #[error("cannot decode the image: {0} (is the file a complete PNG or JPEG?)")]
+    Decode(String),
+    /// The image decodes but has the wrong size.
+    #[error(transparent)]
+    Geometry(#[from] GeometryError),
+    /// Encoding failed.
+    #[error("cannot encode {what}: {reason}")]
+    Encode { what: &'static str, reason: String },
+    /// A `.npy` file that is not a valid NumPy array.
+    #[error("not a valid .npy file: {0}")]
+    NpyFormat(String),
+    /// A `.npy` array of the wrong element type.
+    #[error(".npy array has dtype '{found}', but {expected} is required")]
+    NpyDtype { found: String, expected: &'static str },
+    /// A `.npy` array of the wrong shape.
+    #[error(".npy array has shape {found:?}, but {expected} is required")]
+    NpyShape { found: Vec<u64>, expected: String },
+    /// A depth file that is neither `.npy` nor a 16-bit PNG.
+    #[error("unsupported depth file '{0}': use a float32 .npy (metres) or a uint16 PNG (millimetres)")]
+    DepthFormat(String),
+    /// A PNG that is not 16-bit single-channel where a uint16 depth PNG was expected.
+    #[error("depth PNG must be 16-bit greyscale (millimetres), but it is {0}")]
+    DepthPngKind(String),
+}
+
+/// Decodes a PNG or JPEG panorama into colour in [0, 1] and checks the ERP size (W = 2H).
+pub fn decode_panorama(bytes: &[u8]) -> Result<Image<[f32; 3]>, IoError> {
+    let img = decode_any(bytes)?;
+    let (w, h) = (img.width() as usize, img.height() as usize);
+    ErpGrid::new(w, h)?;
+    Ok(rgb_from_dynamic(img))
+}
+
+/// Decodes any supported image (no size check), with limits against decompression bombs.
+pub fn decode_any(bytes: &[u8]) -> Result<image::DynamicImage, IoError> {
+    let mut reader =
+        ImageReader::new(Cursor::new(bytes)).with_guessed_format().map_err(|e| IoError::Decode(e.to_string()))?;
+    if reader.format().is_none() {
+        return Err(IoError::Decode("the bytes are not a PNG or JPEG file".into()));
+    }
+    let mut limits = Limits::default();
+    limits.max_image_width = Some((4 * MAX_ERP_HEIGHT) as u32);
+    limits.max_image_height = Some((2 * MAX_ERP_HEIGHT) as u32);
+    limits.max_alloc = Some(2 << 30);
+    reader.limits(limits);
+    reader.decode().map_err(|e| IoError::Decode(e.to_string()))
+}
+
+fn rgb_from_dynamic(img: image::DynamicImage) -> Image<[f32; 3]> {
+    let rgb = img.to_rgb8();
+    let (w, h) = (rgb.width() as usize, rgb.height() as usize);
+    let pixels = rgb.pixels().map(|p| p.0.map(|c| c as f32 / 255.0)).collect();
+    Image { width: w, height: h, pixels }
+}
+
+/// Decodes a colour image of any size (a cube face, for example).
+pub fn decode_rgb(bytes: &[u8]) -> Result<Image<[f32; 3]>, IoError> {
+    Ok(rgb_from_dynamic(decode_any(bytes)?))
+}
+
+fn to_u8(c: f32) -> u8 {
+    (c.clamp(0.0, 1.0) * 255.0 + 0.5) as u8
+}
+
+/// 8-bit RGB bytes (row-major) of a colour image.
+pub fn rgb8_bytes(img: &Image<[f32; 3]>) -> Vec<u8> {
+    img.pixels.iter().flat_map(|p| p.map(to_u8)).collect()
+}
+
+/// Encodes colour as an 8-bit RGB PNG.
+pub fn encode_png_rgb(img: &Image<[f32; 3]>) -> Result<Vec<u8>, IoError> {
+    let buf = image::RgbImage::from_raw(img.width as u32, img.height as u32, rgb8_bytes(img))
+        .ok_or(IoError::Encode { what: "PNG", reason: "buffer size".into() })?;
+    let mut out = Cursor::new(Vec::new());
+    buf.write_to(&mut out, ImageFormat::Png).map_err(|e| IoError::Encode { what: "PNG", reason: e.to_string() })?;
+    Ok(out.into_inner())
+}
+
+/// Encodes a greyscale image in [0, 1] as an 8-bit PNG.
+pub fn encode_png_grey(img: &Image<f32>) -> Result<Vec<u8>, IoError> {
+    let bytes = img.pixels.iter().map(|&c| to_u8(c)).collect();
+    let buf = image::GrayImage::from_raw(img.width as u32, img.height as u32, bytes)
+        .ok_or(IoError::Encode { what: "PNG", reason: "buffer size".into() })?;
+    let mut out = Cursor::new(Vec::new());
+    buf.write_to(&mut out, ImageFormat::Png).map_err(|e| IoError::Encode { what: "PNG", reason: e.to_string() })?;
+    Ok(out.into_inner())
+}
+
+/// Encodes depth (metres) as a uint16 PNG in millimetres; invalid or out-of-range depth is 0.
+pub fn encode_depth_png16_mm(depth_m: &Image<f32>) -> Result<Vec<u8>, IoError> {
+    let mm: Vec<u16> = depth_m
+        .pixels
+        .iter()
+        .map(|&d| if d.is_finite() && d > 0.0 { (d * 1000.0).round().min(65535.0) as u16 } else { 0 })
+        .collect();
+    let buf: image::ImageBuffer<image::Luma<u16>, Vec<u16>> =
+        image::ImageBuffer::from_raw(depth_m.width as u32, depth_m.height as u32, mm)
+            .ok_or(IoError::Encode { what: "depth PNG", reason: "buffer size".into() })?;
+    let mut out = Cursor::new(Vec::new());
+    buf.write_to(&mut out, ImageFormat::Png)
+        .map_err(|e| IoError::Encode { what: "depth PNG", reason: e.to_string() })?;
+    Ok(out.into_inner())
+}
+
+/// Decodes a uint16 PNG depth map with `units_per_metre` (1000 for mm, 4000 Matterport3D,
+/// 512 Stanford2D3D). Zero stays 0 (invalid).
+pub fn decode_depth_png16(bytes: &[u8], units_per_metre: f32) -> Result<Image<f32>, IoError> {
+    let img = decode_any(bytes)?;
+    let kind = format!("{:?}", img.color());
+    let image::DynamicImage::ImageLuma16(buf) = img else {
+        return Err(IoError::DepthPngKind(kind));
+    };
+    let (w, h) = (buf.width() as usize, buf.height() as usize);
+    let pixels = buf.into_raw().into_iter().map(|v| v as f32 / units_per_metre).collect();
+    Ok(Image { width: w, height: h, pixels })
+}
+
+fn npy_header(bytes: &[u8]) -> Result<npyz::NpyFile<&[u8]>, IoError> {
+    npyz::NpyFile::new(bytes).map_err(|e| IoError::NpyFormat(e.to_string()))
+}
+
+fn check_f32<R: std::io::Read>(npy: &npyz::NpyFile<R>) -> Result<(), IoError> {
+    let descr = npy.dtype().descr();
+    if descr != "'<f4'" && descr != "'>f4'" {
+        return Err(IoError::NpyDtype { found: descr.trim_matches('\'').to_string(), expected: "float32 ('<f4')" });
+    }
+    if npy.order() != npyz::Order::C {
+        return Err(IoError::NpyFormat(
+            "Fortran-ordered arrays are not supported; save with np.ascontiguousarray".into(),
+        ));
+    }
+    Ok(())
+}
+
+/// Reads a float32 H×W `.npy` array.
+pub fn read_npy_f32_2d(bytes: &[u8]) -> Result<Image<f32>, IoError> {
+    let npy = npy_header(bytes)?;
+    check_f32(&npy)?;
+    let shape = npy.shape().to_vec();
+    if shape.len() != 2 || shape.contains(&0) {
+        return Err(IoError::NpyShape { found: shape, expected: "a 2-D array (H, W)".into() });
+    }
+    let (h, w) = (shape[0] as usize, shape[1] as usize);
+    let data: Vec<f32> = npy.into_vec().map_err(|e| IoError::NpyFormat(e.to_string()))?;
+    Ok(Image::from_vec(".npy depth", w, h, data)?)
+}
+
+/// Reads a float32 H×W×3 `.npy` array of vectors.
+pub fn read_npy_f32_vec3(bytes: &[u8]) -> Result<Image<Vec3>, IoError> {
+    let npy = npy_header(bytes)?;
+    check_f32(&npy)?;
+    let shape = npy.shape().to_vec();
+    if shape.len() != 3 || shape[2] != 3 || shape[0] == 0 || shape[1] == 0 {
+        return Err(IoError::NpyShape { found: shape, expected: "a 3-D array (H, W, 3)".into() });
+    }
+    let (h, w) = (shape[0] as usize, shape[1] as usize);
+    let data: Vec<f32> = npy.into_vec().map_err(|e| IoError::NpyFormat(e.to_string()))?;
+    let pixels = data.chunks_exact(3).map(|c| Vec3::new(c[0], c[1], c[2])).collect();
+    Ok(Image::from_vec(".npy normals", w, h, pixels)?)
+}
+
+fn write_npy(shape: &[u64], data: impl IntoIterator<Item = f32>) -> Result<Vec<u8>, IoError> {
+    let mut out = Vec::new();
+    let enc = |e: std::io::Error| IoError::Encode { what: ".npy", reason: e.to_string() };
+    let mut writer = npyz::WriteOptions::new().default_dtype().shape(shape).writer(&mut out).begin_nd().map_err(enc)?;
+    writer.extend(data).map_err(enc)?;
+    writer.finish().map_err(enc)?;
+    Ok(out)
+}
+
+/// Writes a float32 H×W `.npy` array.
+pub fn write_npy_f32_2d(img: &Image<f32>) -> Result<Vec<u8>, IoError> {
+    write_npy(&[img.height as u64, img.width as u64], img.pixels.iter().copied())
+}
+
+/// Writes a float32 H×W×3 `.npy` array.
+pub fn write_npy_f32_vec3(img: &Image<Vec3>) -> Result<Vec<u8>, IoError> {
+    write_npy(&[img.height as u64, img.width as u64, 3], img.pixels.iter().flat_map(|v| v.to_array()))
+}
+
+/// Reads a depth map in metres from a file name and its bytes: `.npy` float32 metres, or a
+/// uint16 `.png` in millimetres.
+pub fn read_depth_file(name: &str, bytes: &[u8]) -> Result<Image<f32>, IoError> {
+    let lower = name.to_ascii_lowercase();
+    if lower.ends_with(".npy") {
+        read_npy_f32_2d(bytes)
+    } else if lower.ends_with(".png") {
+        decode_depth_png16(bytes, 1000.0)
+    } else {
+        Err(IoError::DepthFormat(name.to_string()))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn npy_round_trips_and_checks_dtype_and_shape() {
+        let img = Image::from_fn(5, 3, |x, y| (x * 10 + y) as f32 * 0.5);
+        let bytes = write_npy_f32_2d(&img).unwrap();
+        assert_eq!(read_npy_f32_2d(&bytes).unwrap(), img);
+        let err = read_npy_f32_vec3(&bytes).unwrap_err();
+        assert!(err.to_string().contains("(H, W, 3)"), "{err}");
+        let n = Image::from_fn(4, 2, |x, y| Vec3::new(x as f32, y as f32, 1.0));
+        let nb = write_npy_f32_vec3(&n).unwrap();
+        assert_eq!(read_npy_f32_vec3(&nb).unwrap(), n);
+        assert!(read_npy_f32_2d(&nb).unwrap_err().to_string().contains("2-D"));
+        // float64 data is refused with the dtype named.
+        let mut out = Vec::new();
+        let mut w = npyz::WriteOptions::new().default_dtype().shape(&[2, 2]).writer(&mut out).begin_nd().unwrap();
+        w.extend([1.0f64, 2.0, 3.0, 4.0]).unwrap();
+        w.finish().unwrap();
+        let err = read_npy_f32_2d(&out).unwrap_err();
+        assert!(err.to_string().contains("<f8") && err.to_string().contains("float32"), "{err}");
+        assert!(matches!(read_npy_f32_2d(b"garbage"), Err(IoError::NpyFormat(_))));
+        assert!(matches!(read_npy_f32_2d(&bytes[..bytes.len() - 7]), Err(IoError::NpyFormat(_))));
+    }
+
+    #[test]
+    fn png16_depth_round_trips_in_millimetres() {
+        let img = Image::from_fn(8, 4, |x, y| 0.5 + x as f32 * 0.25 + y as f32 * 0.001);
+        let bytes = encode_depth_png16_mm(&img).unwrap();
+        let back = decode_depth_png16(&bytes, 1000.0).unwrap();
+        for (a, b) in img.pixels.iter().zip(&back.pixels) {
+            assert!((a - b).abs() <= 0.0005 + 1e-6, "{a} vs {b}");
+        }
+        let rgb = encode_png_rgb(&Image::filled(8, 4, [0.5; 3])).unwrap();
+        assert!(matches!(decode_depth_png16(&rgb, 1000.0), Err(IoError::DepthPngKind(_))));
+    }
+
+    #[test]
+    fn panorama_decoding_rejects_bad_input() {
+        let good = encode_png_rgb(&Image::filled(32, 16, [0.2, 0.4, 0.6])).unwrap();
+        let img = decode_panorama(&good).unwrap();
+        assert_eq!((img.width, img.height), (32, 16));
+        assert!((img.pixels[0][1] - 0.4).abs() < 0.01);
+        let err = decode_panorama(&good[..good.len() / 2]).unwrap_err();
+        assert!(matches!(err, IoError::Decode(_)), "truncated: {err}");
+        let err = decode_panorama(b"definitely not an image").unwrap_err();
+        assert!(err.to_string().contains("not a PNG or JPEG"), "{err}");
+        let square = encode_png_rgb(&Image::filled(16, 16, [0.0; 3])).unwrap();
+        let err = decode_panorama(&square).unwrap_err();
+        assert!(err.to_string().contains("twice as wide"), "{err}");
+        let tiny = encode_png_rgb(&Image::filled(8, 4, [0.0; 3])).unwrap();
+        assert!(decode_panorama(&tiny).unwrap_err().to_string().contains("smallest"));
+    }
+}

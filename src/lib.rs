@@ -1,0 +1,23 @@
+//! rpg360: 360° monocular depth that runs entirely in the browser (and natively).
+//!
+//! An equirectangular (ERP) panorama is split into six 90° cube faces, a perspective depth
+//! model predicts each face, the faces are merged back onto the ERP grid, and a graph
+//! optimisation (RPG360) removes the scale jumps between faces. See `shared/METHOD.md` for the
+//! method; the conventions every module uses are stated once in [`geometry`].
+//!
+//! Layout: a pure core ([`geometry`], [`metrics`], [`synth`]) with std + glam only; [`io`] for
+//! file formats over bytes; the CLI in `src/main.rs`; the wasm bindings in `web` (wasm32 only).
+
+pub mod error;
+pub mod geometry;
+pub mod io;
+pub mod metrics;
+pub mod synth;
+
+#[cfg(target_arch = "wasm32")]
+pub mod web;
+
+pub use error::{Error, Result};
+pub use geometry::{CubeFace, ErpFaceMap, ErpGrid, Face, FaceSet, GeometryError, Image};
+pub use metrics::{evaluate_depth, DepthMetrics, EvalOptions};
+pub use synth::RoomScene;

@@ -1,0 +1,192 @@
+//! The JavaScript API (wasm32 only). Each export converts its arguments, calls the library and
+//! converts the result; every error reaches JS as a real `Error` whose message names the problem.
+//! Nothing here panics on bad input, and nothing is sent over the network.
+
+use wasm_bindgen::prelude::*;
+use wasm_bindgen::JsCast;
+
+use crate::geometry::{faces_from_erp_colour, CubeFace, ErpFaceMap, ErpGrid, FaceSet, Image};
+use crate::io::{decode_panorama, rgb8_bytes};
+use crate::metrics::{evaluate_depth as evaluate, EvalOptions};
+use crate::synth::RoomScene;
+
+fn js_err(e: impl std::fmt::Display) -> JsError {
+    JsError::new(&e.to_string())
+}
+
+#[wasm_bindgen(start)]
+fn start() {
+    console_error_panic_hook::set_once();
+}
+
+/// The crate version.
+#[wasm_bindgen]
+pub fn version() -> String {
+    env!("CARGO_PKG_VERSION").to_string()
+}
+
+fn rgba_from_rgb(img: &Image<[f32; 3]>) -> Vec<u8> {
+    rgb8_bytes(img).chunks_exact(3).flat_map(|c| [c[0], c[1], c[2], 255]).collect()
+}
+
+/// Six cube faces as RGBA bytes (ready for `ImageData`).
+#[wasm_bindgen]
+#[derive(Debug)]
+pub struct CubeFaces {
+    size: usize,
+    rgba: Vec<Vec<u8>>,
+}
+
+#[wasm_bindgen]
+impl CubeFaces {
+    /// Face size F in pixels.
+    #[wasm_bindgen(getter)]
+    pub fn size(&self) -> usize {
+        self.size
+    }
+
+    /// RGBA bytes (F·F·4) of face `index` (0..6: +x, −x, +y, −y, +z, −z).
+    #[wasm_bindgen(js_name = faceRgba)]
+    pub fn face_rgba(&self, index: usize) -> Result<Vec<u8>, JsError> {
+        self.rgba
+            .get(index)
+            .cloned()
+            .ok_or_else(|| JsError::new(&format!("face index {index} is out of range: faces are numbered 0 to 5")))
+    }
+}
+
+/// Splits an encoded panorama (PNG/JPEG bytes, width = 2 × height) into six faces.
+/// `faceSize` defaults to width / 4.
+#[wasm_bindgen(js_name = splitPanorama)]
+pub fn split_panorama(bytes: &[u8], face_size: Option<usize>) -> Result<CubeFaces, JsError> {
+    let erp = decode_panorama(bytes).map_err(js_err)?;
+    let size = face_size.unwrap_or(erp.width / 4);
+    let faces = faces_from_erp_colour(&erp, size).map_err(js_err)?;
+    Ok(CubeFaces { size, rgba: faces.iter().map(rgba_from_rgb).collect() })
+}
+
+/// Merges six face z-depth maps (each a `Float32Array` of F·F metres, METHOD.md face order) into
+/// an ERP radial depth map of the given width (height = width / 2), returned row-major.
+#[wasm_bindgen(js_name = mergeFaceDepths)]
+pub fn merge_face_depths(faces: Vec<js_sys::Float32Array>, width: usize) -> Result<Vec<f32>, JsError> {
+    if faces.len() != 6 {
+        return Err(JsError::new(&format!("mergeFaceDepths needs exactly 6 faces, got {}", faces.len())));
+    }
+    let len = faces[0].length() as usize;
+    let size = (len as f64).sqrt().round() as usize;
+    let mut set = Vec::with_capacity(6);
+    for (c, f) in faces.iter().enumerate() {
+        let data = f.to_vec();
+        if data.len() != size * size {
+            return Err(JsError::new(&format!(
+                "face {c} holds {} values, but every face must hold {}×{} = {} (the size of face 0)",
+                data.len(),
+                size,
+                size,
+                size * size
+            )));
+        }
+        set.push(Image { width: size, height: size, pixels: data });
+    }
+    let set: FaceSet<f32> = set.try_into().map_err(|_| JsError::new("six faces expected"))?;
+    CubeFace::new(size).map_err(js_err)?;
+    let grid = ErpGrid::from_width(width).map_err(js_err)?;
+    let map = ErpFaceMap::new(grid, size).map_err(js_err)?;
+    Ok(map.radial_depth_from_faces(&set).map_err(js_err)?.pixels)
+}
+
+/// A synthetic room with exact ground truth.
+#[wasm_bindgen]
+#[derive(Debug)]
+pub struct SynthRoom {
+    width: usize,
+    height: usize,
+    rgba: Vec<u8>,
+    depth_m: Vec<f32>,
+    normals: Vec<f32>,
+}
+
+#[wasm_bindgen]
+impl SynthRoom {
+    /// Width in pixels.
+    #[wasm_bindgen(getter)]
+    pub fn width(&self) -> usize {
+        self.width
+    }
+    /// Height in pixels.
+    #[wasm_bindgen(getter)]
+    pub fn height(&self) -> usize {
+        self.height
+    }
+    /// RGBA bytes, row-major.
+    pub fn rgba(&self) -> Vec<u8> {
+        self.rgba.clone()
+    }
+    /// Radial depth in metres, row-major.
+    #[wasm_bindgen(js_name = depthM)]
+    pub fn depth_m(&self) -> Vec<f32> {
+        self.depth_m.clone()
+    }
+    /// World normals (x, y, z per pixel), row-major.
+    pub fn normals(&self) -> Vec<f32> {
+        self.normals.clone()
+    }
+}
+
+/// Renders the synthetic room `seed` at `width` × `width / 2`.
+#[wasm_bindgen(js_name = synthRoom)]
+pub fn synth_room(seed: u32, width: usize) -> Result<SynthRoom, JsError> {
+    let grid = ErpGrid::from_width(width).map_err(js_err)?;
+    let r = RoomScene::random(seed as u64).render_erp(grid);
+    Ok(SynthRoom {
+        width: grid.width(),
+        height: grid.height(),
+        rgba: rgba_from_rgb(&r.rgb),
+        depth_m: r.radial_depth_m.pixels,
+        normals: r.normals_world.pixels.iter().flat_map(|n| n.to_array()).collect(),
+    })
+}
+
+#[derive(serde::Deserialize, Default)]
+#[serde(rename_all = "camelCase", default)]
+struct JsEvalOptions {
+    max_depth_m: Option<f32>,
+    crop_fraction: Option<f32>,
+    median_align: Option<bool>,
+}
+
+/// Evaluates predicted against ground-truth radial depth (metres, row-major ERP of `width`).
+/// `options` (optional): `{ maxDepthM, cropFraction, medianAlign }`. Returns the metrics object
+/// with the same fields as `rpg360 eval`.
+#[wasm_bindgen(js_name = evaluateDepth)]
+pub fn evaluate_depth(pred: Vec<f32>, gt: Vec<f32>, width: usize, options: JsValue) -> Result<JsValue, JsError> {
+    let o: JsEvalOptions = if options.is_undefined() || options.is_null() {
+        JsEvalOptions::default()
+    } else {
+        // serde-wasm-bindgen reads only the known fields; name misspelt ones instead of ignoring them.
+        const KNOWN: [&str; 3] = ["maxDepthM", "cropFraction", "medianAlign"];
+        if let Some(obj) = options.dyn_ref::<js_sys::Object>() {
+            for key in js_sys::Object::keys(obj).iter().filter_map(|k| k.as_string()) {
+                if !KNOWN.contains(&key.as_str()) {
+                    return Err(JsError::new(&format!(
+                        "bad evaluateDepth options: unknown option '{key}' (known: {})",
+                        KNOWN.join(", ")
+                    )));
+                }
+            }
+        }
+        serde_wasm_bindgen::from_value(options).map_err(|e| JsError::new(&format!("bad evaluateDepth options: {e}")))?
+    };
+    let d = EvalOptions::default();
+    let opts = EvalOptions {
+        max_depth_m: o.max_depth_m.unwrap_or(d.max_depth_m),
+        crop_fraction: o.crop_fraction.unwrap_or(d.crop_fraction),
+        median_align: o.median_align.unwrap_or(d.median_align),
+        ..d
+    };
+    let height = width / 2;
+    let pred = Image::from_vec("pred", width, height, pred).map_err(js_err)?;
+    let gt = Image::from_vec("gt", width, height, gt).map_err(js_err)?;
+    let m = evaluate(&pred, &gt, &opts).map_err(js_err)?;
+    serde_wasm_bindgen::to_value(&m).map_err(js_err)
+}

@@ -1,0 +1,93 @@
+//! wasm-bindgen tests of the exported JS API, run in headless Node (the CPU path).
+#![cfg(target_arch = "wasm32")]
+
+use rpg360::web::{evaluate_depth, merge_face_depths, split_panorama, synth_room, version};
+use wasm_bindgen::JsValue;
+use wasm_bindgen_test::*;
+
+fn png_rgb(w: u32, h: u32) -> Vec<u8> {
+    let img = rpg360::Image::filled(w as usize, h as usize, [0.25f32, 0.5, 0.75]);
+    rpg360::io::encode_png_rgb(&img).unwrap()
+}
+
+fn message(err: wasm_bindgen::JsError) -> String {
+    let v: JsValue = err.into();
+    assert!(v.is_instance_of::<js_sys::Error>(), "errors reach JS as Error objects");
+    String::from(v.unchecked_into::<js_sys::Error>().message())
+}
+
+use wasm_bindgen::JsCast;
+
+#[wasm_bindgen_test]
+fn version_is_the_crate_version() {
+    assert_eq!(version(), env!("CARGO_PKG_VERSION"));
+}
+
+#[wasm_bindgen_test]
+fn splits_a_panorama_into_six_rgba_faces() {
+    let faces = split_panorama(&png_rgb(64, 32), None).unwrap();
+    assert_eq!(faces.size(), 16);
+    for c in 0..6 {
+        let rgba = faces.face_rgba(c).unwrap();
+        assert_eq!(rgba.len(), 16 * 16 * 4);
+        assert_eq!(&rgba[..4], &[64, 128, 191, 255]);
+    }
+    assert!(message(faces.face_rgba(6).unwrap_err()).contains("0 to 5"));
+    let faces = split_panorama(&png_rgb(64, 32), Some(8)).unwrap();
+    assert_eq!(faces.size(), 8);
+}
+
+#[wasm_bindgen_test]
+fn bad_panoramas_are_js_errors_with_a_clear_message() {
+    assert!(message(split_panorama(&png_rgb(60, 40), None).unwrap_err()).contains("twice as wide"));
+    assert!(message(split_panorama(b"not an image at all", None).unwrap_err()).contains("not a PNG or JPEG"));
+    let png = png_rgb(64, 32);
+    assert!(message(split_panorama(&png[..png.len() / 2], None).unwrap_err()).contains("cannot decode"));
+    assert!(message(split_panorama(&png, Some(0)).unwrap_err()).contains("face size 0"));
+}
+
+#[wasm_bindgen_test]
+fn synthetic_room_evaluates_perfectly_against_itself() {
+    let room = synth_room(4, 64).unwrap();
+    assert_eq!((room.width(), room.height()), (64, 32));
+    assert_eq!(room.rgba().len(), 64 * 32 * 4);
+    assert_eq!(room.normals().len(), 64 * 32 * 3);
+    let depth = room.depth_m();
+    let m = evaluate_depth(depth.clone(), depth.clone(), 64, JsValue::UNDEFINED).unwrap();
+    let abs_rel = js_sys::Reflect::get(&m, &"abs_rel".into()).unwrap().as_f64().unwrap();
+    let f = js_sys::Reflect::get(&m, &"f_score".into()).unwrap().as_f64().unwrap();
+    assert_eq!((abs_rel, f), (0.0, 100.0));
+    // 10% too far without alignment: AbsRel 0.1.
+    let far: Vec<f32> = depth.iter().map(|d| d * 1.1).collect();
+    let opts = js_sys::Object::new();
+    js_sys::Reflect::set(&opts, &"medianAlign".into(), &false.into()).unwrap();
+    let m = evaluate_depth(far, depth.clone(), 64, opts.into()).unwrap();
+    let abs_rel = js_sys::Reflect::get(&m, &"abs_rel".into()).unwrap().as_f64().unwrap();
+    assert!((abs_rel - 0.1).abs() < 1e-5, "{abs_rel}");
+    // Wrong lengths and unknown options are errors, not panics.
+    assert!(message(evaluate_depth(vec![1.0; 10], depth.clone(), 64, JsValue::NULL).unwrap_err())
+        .contains("pred holds 10 values"));
+    let bad = js_sys::Object::new();
+    js_sys::Reflect::set(&bad, &"maxDepth".into(), &5.into()).unwrap();
+    assert!(message(evaluate_depth(depth.clone(), depth, 64, bad.into()).unwrap_err())
+        .contains("bad evaluateDepth options"));
+    assert!(message(synth_room(1, 63).unwrap_err()).contains("twice as wide"));
+}
+
+#[wasm_bindgen_test]
+fn merges_face_depths_of_a_sphere() {
+    let cam = rpg360::CubeFace::new(8).unwrap();
+    let faces: Vec<js_sys::Float32Array> = (0..6)
+        .map(|_| {
+            let v: Vec<f32> = (0..64).map(|k| 2.0 / cam.rho_at_pixel(k % 8, k / 8)).collect();
+            js_sys::Float32Array::from(v.as_slice())
+        })
+        .collect();
+    let d = merge_face_depths(faces.clone(), 32).unwrap();
+    assert_eq!(d.len(), 32 * 16);
+    assert!(d.iter().all(|x| (x - 2.0).abs() < 1e-5));
+    assert!(message(merge_face_depths(faces[..5].to_vec(), 32).unwrap_err()).contains("exactly 6 faces"));
+    let mut uneven = faces.clone();
+    uneven[2] = js_sys::Float32Array::new_with_length(10);
+    assert!(message(merge_face_depths(uneven, 32).unwrap_err()).contains("face 2 holds 10 values"));
+}
