@@ -8,10 +8,14 @@
 //! Layout: a pure core ([`geometry`], [`metrics`], [`synth`]) with std + glam only; [`io`] for
 //! file formats over bytes; the CLI in `src/main.rs`; the wasm bindings in `web` (wasm32 only).
 
+// Index loops are the clearest form of the numeric kernels (and mirror the WGSL ones).
+#![allow(clippy::needless_range_loop, clippy::too_many_arguments)]
+
 pub mod error;
 pub mod geometry;
 pub mod io;
 pub mod metrics;
+pub mod optim;
 pub mod synth;
 
 #[cfg(target_arch = "wasm32")]

@@ -358,6 +358,75 @@ impl RoomScene {
     }
 }
 
+/// Errors of a simulated perspective depth model (issue 3's benchmark setting by default).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ModelErrors {
+    /// Per-face scale drawn uniformly from this range.
+    pub scale_range: [f32; 2],
+    /// Amplitude of a smooth, low-frequency multiplicative warp per face (0.05 = ±5 %).
+    pub warp: f32,
+    /// Multiplicative Gaussian pixel noise (σ, 0.02 = 2 %).
+    pub pixel_noise: f32,
+    /// Normal noise (σ per tangent axis, degrees).
+    pub normal_noise_deg: f32,
+}
+
+impl Default for ModelErrors {
+    fn default() -> Self {
+        Self { scale_range: [0.6, 1.6], warp: 0.05, pixel_noise: 0.02, normal_noise_deg: 3.0 }
+    }
+}
+
+/// Face predictions with simulated model errors, and the per-face scales that were applied.
+#[derive(Clone, Debug)]
+pub struct SimulatedModel {
+    /// z-depth per face (metres).
+    pub z_depth_m: FaceSet<f32>,
+    /// Unit normals per face (camera frame), toward the camera.
+    pub normals_cam: FaceSet<Vec3>,
+    /// The per-face scale errors.
+    pub scales: [f32; 6],
+}
+
+/// Applies [`ModelErrors`] to exact faces, deterministically from a seed.
+pub fn simulate_model(faces: &RenderedFaces, errors: &ModelErrors, seed: u64) -> SimulatedModel {
+    let mut rng = SplitMix64::new(seed.wrapping_mul(0x9E37_79B9).wrapping_add(17));
+    let f = faces.z_depth_m[0].width as f32;
+    let sigma = errors.normal_noise_deg.to_radians();
+    let mut scales = [1.0; 6];
+    let mut z_out = Vec::with_capacity(6);
+    let mut n_out = Vec::with_capacity(6);
+    for c in 0..6 {
+        let s = rng.range(errors.scale_range[0], errors.scale_range[1]);
+        scales[c] = s;
+        let (fx, fy) = (rng.range(0.5, 1.5), rng.range(0.5, 1.5));
+        let (px, py) = (rng.range(0.0, std::f32::consts::TAU), rng.range(0.0, std::f32::consts::TAU));
+        let z = &faces.z_depth_m[c];
+        let mut pixels = Vec::with_capacity(z.pixels.len());
+        for (k, &d) in z.pixels.iter().enumerate() {
+            let (x, y) = ((k % z.width) as f32 / f, (k / z.width) as f32 / f);
+            let warp = 1.0
+                + errors.warp * (std::f32::consts::PI * fx * x + px).sin() * (std::f32::consts::PI * fy * y + py).cos();
+            pixels.push(d * s * warp * (1.0 + errors.pixel_noise * rng.gaussian()));
+        }
+        z_out.push(Image { width: z.width, height: z.height, pixels });
+        let normals = faces.normals_cam[c].map(|&n| {
+            let t = Vec3::new(rng.gaussian(), rng.gaussian(), rng.gaussian()) * sigma;
+            let t = t - n * n.dot(t);
+            (n + t).normalize()
+        });
+        n_out.push(normals);
+    }
+    let to_set = |v: Vec<Image<f32>>| -> FaceSet<f32> {
+        let mut it = v.into_iter();
+        std::array::from_fn(|_| it.next().unwrap_or_else(|| Image::filled(0, 0, 0.0)))
+    };
+    let mut it = n_out.into_iter();
+    let normals_cam: FaceSet<Vec3> =
+        std::array::from_fn(|_| it.next().unwrap_or_else(|| Image::filled(0, 0, Vec3::ZERO)));
+    SimulatedModel { z_depth_m: to_set(z_out), normals_cam, scales }
+}
+
 #[derive(Clone, Copy, Debug)]
 enum Surface {
     Room(usize),

@@ -1,0 +1,109 @@
+//! Issue 3's measurement: naive vs seam vs rpg360 on synthetic rooms with simulated perspective
+//! model errors (per-face scale U[0.6, 1.6], ±5 % smooth warp, 2 % pixel noise, 3° normal noise).
+//! Prints a markdown table (and writes it to `out/bench/refine.md`), plus wall time per level.
+//!
+//! Run: `cargo bench --bench refine` (all: 8 rooms at 512×256 and 1024×512).
+//! Environment: RPG360_BENCH_WIDTHS=512,1024  RPG360_BENCH_ROOMS=8  (fewer for a quick look),
+//! RPG360_BENCH_ONE_THREAD=1 (one rayon thread).
+
+#[cfg(not(target_arch = "wasm32"))]
+mod native {
+    use std::fmt::Write as _;
+
+    use rpg360::geometry::{CubeFace, ErpGrid};
+    use rpg360::metrics::{evaluate_depth, mean_metrics, DepthMetrics, EvalOptions};
+    use rpg360::optim::{refine, FacePredictions, Method, RefineParams};
+    use rpg360::synth::{simulate_model, ModelErrors, RoomScene};
+
+    fn env_list(name: &str, default: &[usize]) -> Vec<usize> {
+        std::env::var(name)
+            .ok()
+            .map(|s| s.split(',').filter_map(|x| x.trim().parse().ok()).collect())
+            .unwrap_or_else(|| default.to_vec())
+    }
+
+    fn peak_rss_mb() -> Option<f64> {
+        let status = std::fs::read_to_string("/proc/self/status").ok()?;
+        let line = status.lines().find(|l| l.starts_with("VmHWM:"))?;
+        let kb: f64 = line.split_whitespace().nth(1)?.parse().ok()?;
+        Some(kb / 1024.0)
+    }
+
+    pub fn main() {
+        if std::env::var("RPG360_BENCH_ONE_THREAD").is_ok() {
+            rayon::ThreadPoolBuilder::new().num_threads(1).build_global().ok();
+        }
+        let widths = env_list("RPG360_BENCH_WIDTHS", &[512, 1024]);
+        let rooms = env_list("RPG360_BENCH_ROOMS", &[8])[0];
+        let params = RefineParams::default();
+        let errors = ModelErrors::default();
+        let opts = EvalOptions::default();
+        let mut md = String::new();
+        let _ = writeln!(md, "# naive vs seam vs rpg360 — {rooms} synthetic rooms, simulated model errors\n");
+        let _ = writeln!(md, "Errors per face: scale U[{:.1}, {:.1}], ±{:.0} % warp, {:.0} % pixel noise, {:.0}° normal noise. Metrics after median alignment, τ = 0.1 m. {} rayon threads.\n",
+            errors.scale_range[0], errors.scale_range[1], errors.warp * 100.0, errors.pixel_noise * 100.0, errors.normal_noise_deg, rayon::current_num_threads());
+        for &w in &widths {
+            let grid = ErpGrid::from_width(w).expect("bench width");
+            let face = CubeFace::new(w / 4).expect("face size");
+            let mut per_method: Vec<Vec<DepthMetrics>> = vec![Vec::new(); 3];
+            let mut level_secs = [0.0f64; 3];
+            let mut total_secs = 0.0;
+            let mut prep_secs = 0.0;
+            let mut loss_fell = true;
+            for seed in 0..rooms as u64 {
+                let scene = RoomScene::random(seed);
+                let gt = scene.render_erp(grid);
+                let sim = simulate_model(&scene.render_faces(face), &errors, seed);
+                let preds = FacePredictions { z_depth_m: sim.z_depth_m, normals_cam: Some(sim.normals_cam) };
+                for (k, method) in [Method::Naive, Method::Seam, Method::Rpg360].into_iter().enumerate() {
+                    let t = std::time::Instant::now();
+                    let r = refine(&gt.rgb, &preds, method, &params, &mut |_| {}).expect("refine");
+                    let secs = t.elapsed().as_secs_f64();
+                    let m = evaluate_depth(&r.radial_depth_m, &gt.radial_depth_m, &opts).expect("eval");
+                    if method == Method::Rpg360 {
+                        total_secs += secs;
+                        prep_secs += r.prepare_seconds;
+                        for l in &r.levels {
+                            level_secs[l.level] += l.seconds;
+                            let (first, last) = (l.loss.first().map(|x| x.1), l.loss.last().map(|x| x.1));
+                            if let (Some(a), Some(b)) = (first, last) {
+                                loss_fell &= b < a;
+                            }
+                        }
+                    }
+                    eprintln!("{w}×{} room {seed} {method:?}: AbsRel {:.4} RMSE {:.3} δ1 {:.3} Chamfer {:.4} F {:.2} IoU {:.2} ({secs:.2} s)", w / 2, m.abs_rel, m.rmse, m.delta1, m.chamfer, m.f_score, m.iou);
+                    per_method[k].push(m);
+                }
+            }
+            let _ = writeln!(md, "## {}×{} (face size {})\n", w, w / 2, w / 4);
+            let _ = writeln!(md, "| method | AbsRel | RMSE (m) | δ1 | Chamfer (m) | F@0.1 | IoU@0.1 | F@0.2 |");
+            let _ = writeln!(md, "|---|---|---|---|---|---|---|---|");
+            let names = ["naive", "seam", "rpg360"];
+            let means: Vec<DepthMetrics> = per_method.iter().map(|v| mean_metrics(v).expect("rooms")).collect();
+            for (name, m) in names.iter().zip(&means) {
+                let _ = writeln!(
+                    md,
+                    "| {name} | {:.4} | {:.4} | {:.4} | {:.4} | {:.2} | {:.2} | {:.2} |",
+                    m.abs_rel, m.rmse, m.delta1, m.chamfer, m.f_score, m.iou, m.f_score_20
+                );
+            }
+            let (s, r) = (&means[1], &means[2]);
+            let _ = writeln!(md, "\nrpg360 − seam: Chamfer {:+.4} m, F {:+.2}, IoU {:+.2}, AbsRel {:+.4}, RMSE {:+.4}, δ1 {:+.4}. Loss fell at every level of every room: {loss_fell}.",
+                r.chamfer - s.chamfer, r.f_score - s.f_score, r.iou - s.iou, r.abs_rel - s.abs_rel, r.rmse - s.rmse, r.delta1 - s.delta1);
+            let n = rooms as f64;
+            let _ = writeln!(md, "\nrpg360 wall time per room (mean): prepare + align {:.2} s, level 0 {:.2} s, level 1 {:.2} s, level 2 {:.2} s, total {:.2} s.\n",
+                prep_secs / n, level_secs[0] / n, level_secs[1] / n, level_secs[2] / n, total_secs / n);
+        }
+        if let Some(mb) = peak_rss_mb() {
+            let _ = writeln!(md, "Peak resident memory of the bench process: {mb:.0} MB.");
+        }
+        print!("{md}");
+        let _ = std::fs::create_dir_all("out/bench");
+        let _ = std::fs::write("out/bench/refine.md", &md);
+    }
+}
+
+fn main() {
+    #[cfg(not(target_arch = "wasm32"))]
+    native::main();
+}

@@ -1,0 +1,206 @@
+//! Robust seam alignment of the six face scales λ_c (METHOD.md §3, first trap).
+//!
+//! Every pair of 4-neighbouring ERP pixels (columns wrapping) that comes from two different faces
+//! gives one equation s_a − s_b = ln D̄_j − ln D̄_i in s = ln λ. The six s are the weighted least
+//! squares solution, started from the per-seam medians and then iteratively reweighted with a
+//! Cauchy weight whose scale comes from the residuals' MAD, so pairs that straddle a depth edge
+//! (large residuals) stop counting. The gauge is fixed by Σ s = 0 (geometric mean of λ = 1), or
+//! by a camera height when the caller gives one.
+
+use glam::Vec3;
+
+/// One seam equation: faces (a, b) and r = ln D̄_i − ln D̄_j for pixel i on a, j on b.
+#[derive(Clone, Copy, Debug)]
+pub struct SeamPair {
+    /// Face of pixel i.
+    pub a: u8,
+    /// Face of pixel j.
+    pub b: u8,
+    /// ln D̄_i − ln D̄_j.
+    pub log_ratio: f32,
+}
+
+/// Collects the seam pairs of a merged depth map. For each pair of 4-neighbours i | j across a
+/// seam, both sides extrapolate linearly to the seam midpoint (from i−1, i on one face and j,
+/// j+1 on the other), so a slanted surface does not bias the ratio by its depth gradient.
+pub fn seam_pairs(depth: &[f32], face: &[u8], valid: &[bool], width: usize, height: usize) -> Vec<SeamPair> {
+    let mut out = Vec::new();
+    let at = |u: usize, v: usize| v * width + u;
+    let mut push = |before: usize, i: usize, j: usize, after: usize| {
+        let (a, b) = (face[i], face[j]);
+        if a == b || face[before] != a || face[after] != b || !(valid[before] && valid[i] && valid[j] && valid[after]) {
+            return;
+        }
+        let est_a = 1.5 * depth[i] - 0.5 * depth[before];
+        let est_b = 1.5 * depth[j] - 0.5 * depth[after];
+        if est_a > 0.0 && est_b > 0.0 {
+            out.push(SeamPair { a, b, log_ratio: est_a.ln() - est_b.ln() });
+        }
+    };
+    for v in 0..height {
+        for u in 0..width {
+            let (l, r, rr) = ((u + width - 1) % width, (u + 1) % width, (u + 2) % width);
+            push(at(l, v), at(u, v), at(r, v), at(rr, v));
+            if v >= 1 && v + 2 < height {
+                push(at(u, v - 1), at(u, v), at(u, v + 1), at(u, v + 2));
+            }
+        }
+    }
+    out
+}
+
+fn solve6(mut a: [[f64; 6]; 6], mut b: [f64; 6]) -> [f64; 6] {
+    // Gaussian elimination with partial pivoting; the system is SPD after the gauge row.
+    for col in 0..6 {
+        let piv = (col..6).max_by(|&x, &y| a[x][col].abs().total_cmp(&a[y][col].abs())).unwrap_or(col);
+        a.swap(col, piv);
+        b.swap(col, piv);
+        let d = a[col][col];
+        if d.abs() < 1e-300 {
+            continue;
+        }
+        for r in col + 1..6 {
+            let f = a[r][col] / d;
+            for c in col..6 {
+                a[r][c] -= f * a[col][c];
+            }
+            b[r] -= f * b[col];
+        }
+    }
+    let mut x = [0.0; 6];
+    for r in (0..6).rev() {
+        let mut s = b[r];
+        for c in r + 1..6 {
+            s -= a[r][c] * x[c];
+        }
+        x[r] = if a[r][r].abs() > 1e-300 { s / a[r][r] } else { 0.0 };
+    }
+    x
+}
+
+/// Weighted least squares of s_a − s_b = −r with Σ s = 0.
+fn weighted_solve(pairs: &[(u8, u8, f64, f64)]) -> [f64; 6] {
+    let mut a = [[0.0; 6]; 6];
+    let mut b = [0.0; 6];
+    for &(fa, fb, r, w) in pairs {
+        let (fa, fb) = (fa as usize, fb as usize);
+        a[fa][fa] += w;
+        a[fb][fb] += w;
+        a[fa][fb] -= w;
+        a[fb][fa] -= w;
+        b[fa] -= w * r;
+        b[fb] += w * r;
+    }
+    let total: f64 = pairs.iter().map(|p| p.3).sum::<f64>().max(1.0);
+    for (r, row) in a.iter_mut().enumerate() {
+        for x in row.iter_mut() {
+            *x += total * 1e-3; // gauge Σ s = 0 (added as a penalty on (Σ s)²)
+        }
+        row[r] += total * 1e-9; // a face without seams keeps s = 0
+    }
+    let mut s = solve6(a, b);
+    let mean = s.iter().sum::<f64>() / 6.0;
+    s.iter_mut().for_each(|x| *x -= mean);
+    s
+}
+
+fn median(v: &mut [f64]) -> f64 {
+    if v.is_empty() {
+        return 0.0;
+    }
+    let mid = v.len() / 2;
+    *v.select_nth_unstable_by(mid, f64::total_cmp).1
+}
+
+/// The six λ_c from seam pairs, geometric mean 1.
+pub fn fit_scales(pairs: &[SeamPair]) -> [f32; 6] {
+    if pairs.is_empty() {
+        return [1.0; 6];
+    }
+    // Start: one equation per seam (face pair) with its median ratio, weighted by its count.
+    let mut per_seam: std::collections::BTreeMap<(u8, u8), Vec<f64>> = Default::default();
+    for p in pairs {
+        let (key, r) = if p.a < p.b { ((p.a, p.b), p.log_ratio as f64) } else { ((p.b, p.a), -p.log_ratio as f64) };
+        per_seam.entry(key).or_default().push(r);
+    }
+    let seeds: Vec<(u8, u8, f64, f64)> =
+        per_seam.iter_mut().map(|(&(a, b), rs)| (a, b, median(rs), rs.len() as f64)).collect();
+    let mut s = weighted_solve(&seeds);
+
+    // IRLS with Cauchy weights on all pairs.
+    for _ in 0..30 {
+        let residual = |p: &SeamPair| s[p.a as usize] - s[p.b as usize] + p.log_ratio as f64;
+        let mut abs_res: Vec<f64> = pairs.iter().map(|p| residual(p).abs()).collect();
+        let mad = median(&mut abs_res);
+        let c = (2.385 * 1.4826 * mad).max(0.005);
+        let weighted: Vec<(u8, u8, f64, f64)> = pairs
+            .iter()
+            .map(|p| {
+                let e = residual(p) / c;
+                (p.a, p.b, p.log_ratio as f64, 1.0 / (1.0 + e * e))
+            })
+            .collect();
+        let next = weighted_solve(&weighted);
+        let change = next.iter().zip(&s).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
+        s = next;
+        if change < 1e-7 {
+            break;
+        }
+    }
+    s.map(|x| x.exp() as f32)
+}
+
+/// Rescales λ so that the floor seen by the down face (−y) lies `camera_height_m` below the
+/// camera (median over its valid pixels). Leaves λ unchanged when the floor face has no valid pixel.
+pub fn anchor_to_camera_height(
+    scales: &mut [f32; 6],
+    camera_height_m: f32,
+    depth: &[f32],
+    dirs: &[Vec3],
+    face: &[u8],
+    valid: &[bool],
+) {
+    let mut heights: Vec<f64> = (0..depth.len())
+        .filter(|&i| valid[i] && face[i] == 3 && dirs[i].y < -0.9)
+        .map(|i| (-(depth[i] * scales[3]) * dirs[i].y) as f64)
+        .collect();
+    if heights.is_empty() {
+        return;
+    }
+    let h = median(&mut heights);
+    if h > 0.0 {
+        let k = (camera_height_m as f64 / h) as f32;
+        scales.iter_mut().for_each(|s| *s *= k);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::geometry::{CubeFace, ErpFaceMap, ErpGrid};
+    use crate::synth::RoomScene;
+
+    #[test]
+    fn recovers_pure_scale_errors_exactly() {
+        let grid = ErpGrid::new(256, 128).unwrap();
+        let scene = RoomScene::random(1);
+        let mut faces = scene.render_faces(CubeFace::new(64).unwrap()).z_depth_m;
+        let truth = [1.3f32, 0.7, 1.1, 0.9, 1.5, 0.8];
+        for (c, f) in faces.iter_mut().enumerate() {
+            f.pixels.iter_mut().for_each(|z| *z *= truth[c]);
+        }
+        let map = ErpFaceMap::new(grid, 64).unwrap();
+        let d = map.radial_depth_from_faces(&faces).unwrap();
+        let fi = map.face_index();
+        let valid = vec![true; grid.len()];
+        let pairs = seam_pairs(&d.pixels, &fi.pixels, &valid, 256, 128);
+        let lambda = fit_scales(&pairs);
+        // λ_c · truth_c should be one constant (the gauge): compare ratios.
+        let k: Vec<f32> = (0..6).map(|c| lambda[c] * truth[c]).collect();
+        for c in 0..6 {
+            assert!((k[c] / k[0] - 1.0).abs() < 0.01, "face {c}: {:?}", k);
+        }
+        let geo: f32 = lambda.iter().map(|l| l.ln()).sum::<f32>();
+        assert!(geo.abs() < 1e-4);
+    }
+}

@@ -1,0 +1,176 @@
+//! The texture-weighted neighbour graph (METHOD.md §2 step 5).
+//!
+//! For pixel i, candidates j in a window×window box (9×9 **[ref]**), columns wrapping, rows
+//! outside the image excluded; w_ij = exp(−‖Q_i − Q_j‖²_F / (2σ_Q²)) · exp(−‖i − j‖² / (2σ_s²))
+//! with Q the 3×3 grey patch in [0, 1] (rows clamped at the poles, columns wrapped). The
+//! `neighbours` strongest are kept and normalised to sum to 1. Selection and normalisation work
+//! in log space, so a pixel whose candidates all differ strongly in texture still gets a
+//! well-defined (relative) weighting instead of 0/0.
+
+use crate::geometry::Image;
+
+use super::par;
+
+/// Neighbour lists with weights, and the reverse adjacency (which edges point at a pixel).
+#[derive(Clone, Debug)]
+pub struct Graph {
+    /// Neighbours per pixel (K).
+    pub k: usize,
+    /// `nbr[i*K + s]`: the s-th neighbour of pixel i (i itself with weight 0 as padding).
+    pub nbr: Vec<u32>,
+    /// `weight[i*K + s]`, summing to 1 over s for each i.
+    pub weight: Vec<f32>,
+    /// CSR offsets into `rev_edge` per pixel (N + 1 entries).
+    pub rev_offset: Vec<u32>,
+    /// Edge ids e = i*K + s with `nbr[e]` = the pixel, grouped by pixel.
+    pub rev_edge: Vec<u32>,
+}
+
+/// Grey level of linear RGB in [0, 1].
+pub fn grey(rgb: &Image<[f32; 3]>) -> Image<f32> {
+    rgb.map(|c| 0.299 * c[0] + 0.587 * c[1] + 0.114 * c[2])
+}
+
+impl Graph {
+    /// Builds the graph on an ERP grey image.
+    pub fn build(grey: &Image<f32>, window: usize, neighbours: usize, sigma_texture: f32, sigma_spatial: f32) -> Self {
+        let (w, h) = (grey.width, grey.height);
+        let n = w * h;
+        let r = (window / 2) as i64;
+        let k = neighbours;
+        let col = |u: i64| u.rem_euclid(w as i64) as usize;
+        let row = |v: i64| v.clamp(0, h as i64 - 1) as usize;
+        let patches: Vec<[f32; 9]> = par::map_range(n, |i| {
+            let (u, v) = ((i % w) as i64, (i / w) as i64);
+            let mut q = [0.0; 9];
+            for (t, item) in q.iter_mut().enumerate() {
+                let (a, b) = (t as i64 % 3 - 1, t as i64 / 3 - 1);
+                *item = *grey.at(col(u + a), row(v + b));
+            }
+            q
+        });
+        let inv_2q = 1.0 / (2.0 * sigma_texture * sigma_texture);
+        let inv_2s = 1.0 / (2.0 * sigma_spatial * sigma_spatial);
+        let mut nbr = vec![0u32; n * k];
+        let mut weight = vec![0f32; n * k];
+        // Each pixel's K slots are filled independently: chunk both arrays by pixel rows.
+        let rows_per_chunk = 8usize;
+        let mut pairs: Vec<(u32, f32)> = vec![(0, 0.0); n * k];
+        par::for_each_chunk_mut(&mut pairs, rows_per_chunk * w * k, |chunk_id, out| {
+            let mut cand: Vec<(f32, u32)> = Vec::with_capacity(window * window);
+            for (local, slots) in out.chunks_mut(k).enumerate() {
+                let i = chunk_id * rows_per_chunk * w + local;
+                let (u, v) = ((i % w) as i64, (i / w) as i64);
+                cand.clear();
+                for dy in -r..=r {
+                    let vv = v + dy;
+                    if vv < 0 || vv >= h as i64 {
+                        continue;
+                    }
+                    for dx in -r..=r {
+                        if dx == 0 && dy == 0 {
+                            continue;
+                        }
+                        let j = vv as usize * w + col(u + dx);
+                        let d2: f32 = patches[i].iter().zip(&patches[j]).map(|(a, b)| (a - b) * (a - b)).sum();
+                        let log_w = -d2 * inv_2q - (dx * dx + dy * dy) as f32 * inv_2s;
+                        cand.push((log_w, j as u32));
+                    }
+                }
+                let keep = k.min(cand.len());
+                if cand.len() > keep {
+                    cand.select_nth_unstable_by(keep - 1, |a, b| b.0.total_cmp(&a.0));
+                }
+                let best = &mut cand[..keep];
+                // Deterministic order (by index) whatever the selection did.
+                best.sort_unstable_by_key(|c| c.1);
+                let max = best.iter().map(|c| c.0).fold(f32::NEG_INFINITY, f32::max);
+                let sum: f32 = best.iter().map(|c| (c.0 - max).exp()).sum();
+                for (s, slot) in slots.iter_mut().enumerate() {
+                    *slot = match best.get(s) {
+                        Some(&(lw, j)) => (j, (lw - max).exp() / sum),
+                        None => (i as u32, 0.0),
+                    };
+                }
+            }
+        });
+        for (e, (j, wt)) in pairs.into_iter().enumerate() {
+            nbr[e] = j;
+            weight[e] = wt;
+        }
+        let (rev_offset, rev_edge) = reverse(&nbr, &weight, n);
+        Self { k, nbr, weight, rev_offset, rev_edge }
+    }
+
+    /// Number of pixels.
+    pub fn len(&self) -> usize {
+        self.rev_offset.len() - 1
+    }
+
+    /// True for a graph of no pixels.
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+}
+
+/// Incoming edges per pixel (zero-weight padding edges are left out).
+fn reverse(nbr: &[u32], weight: &[f32], n: usize) -> (Vec<u32>, Vec<u32>) {
+    let mut count = vec![0u32; n + 1];
+    for (e, &j) in nbr.iter().enumerate() {
+        if weight[e] > 0.0 {
+            count[j as usize + 1] += 1;
+        }
+    }
+    for i in 0..n {
+        count[i + 1] += count[i];
+    }
+    let mut fill = count.clone();
+    let mut rev = vec![0u32; count[n] as usize];
+    for (e, &j) in nbr.iter().enumerate() {
+        if weight[e] > 0.0 {
+            let slot = &mut fill[j as usize];
+            rev[*slot as usize] = e as u32;
+            *slot += 1;
+        }
+    }
+    (count, rev)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn weights_sum_to_one_and_respect_texture_edges() {
+        // Left half dark, right half bright: neighbours of a pixel next to the edge stay on its side.
+        let img = Image::from_fn(64, 32, |u, _| if (16..48).contains(&u) { 0.9 } else { 0.1 });
+        let g = Graph::build(&img, 9, 20, 0.07, 3.0);
+        for i in 0..g.len() {
+            let s: f32 = g.weight[i * 20..(i + 1) * 20].iter().sum();
+            assert!((s - 1.0).abs() < 1e-5, "pixel {i}: {s}");
+        }
+        let i = 10 * 64 + 18; // two pixels inside the bright band
+        let across: f32 =
+            (0..20).filter(|&s| (g.nbr[i * 20 + s] as usize % 64) < 16).map(|s| g.weight[i * 20 + s]).sum();
+        assert!(across < 1e-6, "weight across the texture edge {across}");
+    }
+
+    #[test]
+    fn columns_wrap_and_rows_do_not() {
+        let img = Image::filled(32, 16, 0.5);
+        let g = Graph::build(&img, 9, 20, 0.07, 3.0);
+        let i = 5 * 32; // u = 0
+        let wrapped = (0..20).any(|s| g.nbr[i * 20 + s] as usize % 32 >= 28);
+        assert!(wrapped, "u = 0 has neighbours at u = W − 1 …");
+        let top = 3; // v = 0
+        assert!((0..20).all(|s| g.nbr[top * 20 + s] as usize / 32 <= 4));
+        // Reverse adjacency lists every weighted edge exactly once.
+        let total: usize = g.weight.iter().filter(|&&w| w > 0.0).count();
+        assert_eq!(g.rev_edge.len(), total);
+        for p in 0..g.len() {
+            for &e in &g.rev_edge[g.rev_offset[p] as usize..g.rev_offset[p + 1] as usize] {
+                assert_eq!(g.nbr[e as usize] as usize, p);
+            }
+        }
+    }
+}

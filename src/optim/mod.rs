@@ -1,0 +1,378 @@
+//! The RPG360 optimisation (METHOD.md §2 steps 3–7), CPU reference. Pure: std + glam (+ rayon
+//! natively for threads; the same code runs single-threaded in wasm).
+//!
+//! Stages, each its own module:
+//! - [`prepare`]: faces → per-level problems: merged radial depth D̄, normals n̄ (from the model
+//!   or from face depth), confidence m, face index, and the texture-weighted graph.
+//! - [`align`]: robust seam alignment of the six λ_c (METHOD.md §3, first trap), gauge fixed to
+//!   geometric mean 1. It is the `seam` method, and the initialisation of `rpg360`.
+//! - [`loss`]: L = 50·L_p + 0.5·L_d + 10·L_n with hand-derived gradients (checked against central
+//!   finite differences in tests).
+//! - [`cpu`]: Adam, the step schedule, three levels coarsest first, clamping.
+//!
+//! Deviations from the paper's text, each measured (see the bench `refine`):
+//! - Learning rates are per variable group: the schedule's lr (0.5, 0.05, 0.005) multiplies
+//!   `depth_lr_m` for depth (metres), `normal_lr` for normals and `scale_lr` for λ. Plain lr 0.5
+//!   on depth in metres makes every pixel jump by decimetres per step (METHOD.md §3).
+//! - Between levels depth passes by an edge-aware (joint bilateral) ×2 upsampling guided by the
+//!   finer level's λ·D̄, instead of nearest, so planes stay smooth and edges stay sharp.
+
+pub mod align;
+pub mod confidence;
+pub mod cpu;
+pub mod graph;
+pub mod loss;
+mod par;
+pub mod prepare;
+
+use std::future::Future;
+
+use glam::Vec3;
+use serde::Serialize;
+
+use crate::geometry::{FaceSet, GeometryError, Image};
+
+/// Errors of the solver.
+#[derive(Debug, thiserror::Error, PartialEq)]
+pub enum SolveError {
+    /// Geometry (sizes of faces and panorama).
+    #[error(transparent)]
+    Geometry(#[from] GeometryError),
+    /// The colour panorama does not fit the faces' implied size.
+    #[error("the panorama is {width}×{height}, which is too small for the solver's {levels} levels (each 2× smaller); use at least {min_width} pixels wide")]
+    TooSmallForLevels { width: usize, height: usize, levels: usize, min_width: usize },
+    /// Almost no usable depth.
+    #[error("only {valid} of {total} face pixels have a finite, positive depth inside [{min_m}, {max_m}] m; nothing to refine (check the model output and the depth range)")]
+    NoValidDepth { valid: usize, total: usize, min_m: f32, max_m: f32 },
+    /// A parameter out of its range.
+    #[error("parameter {name} = {value} is invalid: {why}")]
+    BadParameter { name: &'static str, value: f64, why: &'static str },
+    /// The optimisation produced non-finite values (a bug or a diverging schedule).
+    #[error(
+        "the optimisation diverged at level {level}, iteration {iteration} (loss {loss}); try a smaller learning rate"
+    )]
+    Diverged { level: usize, iteration: usize, loss: f64 },
+}
+
+/// What to run.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Method {
+    /// Merge only: λ = 1, D = D̄.
+    Naive,
+    /// Robust seam alignment of λ_c, D = λ·D̄.
+    Seam,
+    /// Seam alignment, then the graph optimisation.
+    Rpg360,
+}
+
+impl std::str::FromStr for Method {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        match s {
+            "naive" => Ok(Method::Naive),
+            "seam" => Ok(Method::Seam),
+            "rpg360" => Ok(Method::Rpg360),
+            other => Err(format!("unknown method '{other}': use naive, seam or rpg360")),
+        }
+    }
+}
+
+/// Every parameter of the method, with METHOD.md defaults.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct RefineParams {
+    /// Valid depth range (metres); confidence is 0 outside, depth is clamped into it.
+    pub min_depth_m: f32,
+    /// Upper end of the valid range (indoor 10 m; outdoor scenes need more).
+    pub max_depth_m: f32,
+    /// Neighbour window (pixels, odd): 9 → 9×9.
+    pub window: usize,
+    /// Neighbours kept per pixel.
+    pub neighbours: usize,
+    /// Texture bandwidth σ_Q of the 3×3 grey-patch distance.
+    pub sigma_texture: f32,
+    /// Spatial bandwidth σ_s (pixels).
+    pub sigma_spatial: f32,
+    /// α: weight of normal smoothness inside L_p.
+    pub alpha: f32,
+    /// Weight of L_p.
+    pub w_planar: f32,
+    /// Weight of L_d.
+    pub w_depth: f32,
+    /// Weight of L_n.
+    pub w_normal: f32,
+    /// Confidence clip range after the 5×5 blur.
+    pub confidence_clip: [f32; 2],
+    /// Iterations per level, coarsest first.
+    pub iterations: [usize; 3],
+    /// Base learning rate per level, coarsest first.
+    pub learning_rates: [f32; 3],
+    /// Step schedule inside a level: the rate drops 10× after each slot (relative lengths).
+    pub lr_slots: Vec<usize>,
+    /// Depth step per unit of learning rate (metres).
+    pub depth_lr_m: f32,
+    /// Normal step per unit of learning rate.
+    pub normal_lr: f32,
+    /// λ step per unit of learning rate.
+    pub scale_lr: f32,
+    /// Adam β1, β2, ε.
+    pub adam: [f32; 3],
+    /// Optional camera height above the floor (metres) to anchor the gauge instead of
+    /// geometric-mean λ = 1.
+    pub camera_height_m: Option<f32>,
+}
+
+impl Default for RefineParams {
+    fn default() -> Self {
+        Self {
+            min_depth_m: 0.01,
+            max_depth_m: 10.0,
+            window: 9,
+            neighbours: 20,
+            sigma_texture: 0.07,
+            sigma_spatial: 3.0,
+            alpha: 0.5,
+            w_planar: 50.0,
+            w_depth: 0.5,
+            w_normal: 10.0,
+            confidence_clip: [0.35, 1.0],
+            iterations: [300, 150, 30],
+            learning_rates: [0.5, 0.05, 0.005],
+            lr_slots: vec![2, 2, 1],
+            depth_lr_m: 0.02,
+            normal_lr: 0.02,
+            scale_lr: 0.002,
+            adam: [0.9, 0.999, 1e-8],
+            camera_height_m: None,
+        }
+    }
+}
+
+impl RefineParams {
+    /// Checks every parameter; the error names the bad one.
+    pub fn validate(&self) -> Result<(), SolveError> {
+        let bad = |name, value: f64, why| Err(SolveError::BadParameter { name, value, why });
+        if !(self.min_depth_m > 0.0 && self.min_depth_m.is_finite()) {
+            return bad("min_depth_m", self.min_depth_m as f64, "must be positive");
+        }
+        if !(self.max_depth_m > self.min_depth_m && self.max_depth_m.is_finite()) {
+            return bad("max_depth_m", self.max_depth_m as f64, "must be finite and above min_depth_m");
+        }
+        if self.window < 3 || self.window % 2 == 0 || self.window > 31 {
+            return bad("window", self.window as f64, "must be odd, between 3 and 31");
+        }
+        if self.neighbours == 0 || self.neighbours >= self.window * self.window {
+            return bad("neighbours", self.neighbours as f64, "must be between 1 and window² − 1");
+        }
+        for (name, v) in [
+            ("sigma_texture", self.sigma_texture),
+            ("sigma_spatial", self.sigma_spatial),
+            ("depth_lr_m", self.depth_lr_m),
+            ("normal_lr", self.normal_lr),
+        ] {
+            if !(v > 0.0 && v.is_finite()) {
+                return bad(name, v as f64, "must be positive and finite");
+            }
+        }
+        for (name, v) in [
+            ("alpha", self.alpha),
+            ("w_planar", self.w_planar),
+            ("w_depth", self.w_depth),
+            ("w_normal", self.w_normal),
+            ("scale_lr", self.scale_lr),
+        ] {
+            if !(v >= 0.0 && v.is_finite()) {
+                return bad(name, v as f64, "must be zero or positive, and finite");
+            }
+        }
+        let [lo, hi] = self.confidence_clip;
+        if !(0.0..=1.0).contains(&lo) || !(lo..=1.0).contains(&hi) {
+            return bad("confidence_clip", lo as f64, "must satisfy 0 ≤ low ≤ high ≤ 1");
+        }
+        if self.lr_slots.is_empty() || self.lr_slots.contains(&0) {
+            return bad("lr_slots", self.lr_slots.len() as f64, "must be a non-empty list of positive lengths");
+        }
+        if let Some(h) = self.camera_height_m {
+            if !(h > 0.0 && h.is_finite()) {
+                return bad("camera_height_m", h as f64, "must be positive");
+            }
+        }
+        Ok(())
+    }
+
+    /// The learning rate at `iteration` of a level with base rate `lr` and `total` iterations.
+    pub fn lr_at(&self, lr: f32, iteration: usize, total: usize) -> f32 {
+        let slots: usize = self.lr_slots.iter().sum();
+        let mut end = 0usize;
+        let mut rate = lr;
+        for &s in &self.lr_slots {
+            end += s;
+            // Slot boundaries at iteration = total · end / slots.
+            if iteration * slots < total * end {
+                return rate;
+            }
+            rate *= 0.1;
+        }
+        rate / 0.1
+    }
+}
+
+/// What a perspective model gave for the six faces.
+#[derive(Clone, Debug)]
+pub struct FacePredictions {
+    /// z-depth (metres) per face, F×F, row 0 at the top of the face image.
+    pub z_depth_m: FaceSet<f32>,
+    /// Optional unit normals in the face camera frame (x right, y down, z forward), toward the camera.
+    pub normals_cam: Option<FaceSet<Vec3>>,
+}
+
+/// Loss record of one level.
+#[derive(Clone, Debug, Serialize)]
+pub struct LevelLog {
+    /// Level index, 0 = coarsest.
+    pub level: usize,
+    /// ERP width at this level.
+    pub width: usize,
+    /// Iterations run.
+    pub iterations: usize,
+    /// (iteration, total loss, L_p, L_d, L_n) sampled through the level, first and last included.
+    pub loss: Vec<(usize, f64, f64, f64, f64)>,
+    /// Wall time of the level (seconds), graph construction excluded.
+    pub seconds: f64,
+}
+
+/// The refined panorama.
+#[derive(Clone, Debug)]
+pub struct RefineResult {
+    /// Which method ran.
+    pub method: Method,
+    /// Refined radial depth (metres).
+    pub radial_depth_m: Image<f32>,
+    /// Refined unit normals (world frame, toward the camera).
+    pub normals_world: Image<Vec3>,
+    /// Confidence m at full resolution.
+    pub confidence: Image<f32>,
+    /// Merged input depth D̄ (radial metres, before any scale).
+    pub merged_depth_m: Image<f32>,
+    /// Face index per pixel.
+    pub face_index: Image<u8>,
+    /// λ_c after seam alignment (1 for `naive`).
+    pub scales_aligned: [f32; 6],
+    /// λ_c after the optimisation (equal to `scales_aligned` unless `rpg360`).
+    pub scales_final: [f32; 6],
+    /// Per-level loss log (`rpg360` only).
+    pub levels: Vec<LevelLog>,
+    /// Face pixels whose depth was not finite, ≤ 0, or out of range (masked and filled).
+    pub invalid_face_pixels: usize,
+    /// Which backend ran and why.
+    pub backend: String,
+    /// Seconds spent preparing (merge, confidence, graph) and aligning.
+    pub prepare_seconds: f64,
+}
+
+/// Merges, aligns and (for `rpg360`) optimises with the given solver.
+pub async fn refine_with<S: cpu::Solver>(
+    solver: &S,
+    rgb: &Image<[f32; 3]>,
+    preds: &FacePredictions,
+    method: Method,
+    params: &RefineParams,
+    progress: &mut dyn FnMut(cpu::Progress),
+) -> Result<RefineResult, SolveError> {
+    let start = web_time::Instant::now();
+    let prepared = prepare::prepare(rgb, preds, params, method == Method::Rpg360, method != Method::Rpg360)?;
+    let full = &prepared.levels[prepared.levels.len() - 1];
+    let (w, h) = (full.grid.width(), full.grid.height());
+    let scales_aligned = match method {
+        Method::Naive => [1.0; 6],
+        Method::Seam | Method::Rpg360 => {
+            let pairs = align::seam_pairs(&full.depth_bar, &full.face, &full.valid, w, h);
+            let mut s = align::fit_scales(&pairs);
+            if let Some(cam_h) = params.camera_height_m {
+                align::anchor_to_camera_height(&mut s, cam_h, &full.depth_bar, &full.dirs, &full.face, &full.valid);
+            }
+            s
+        }
+    };
+    let prepare_seconds = start.elapsed().as_secs_f64();
+    let (depth, normals, scales_final, levels) = if method == Method::Rpg360 {
+        let out = solver.solve(&prepared, scales_aligned, params, progress).await?;
+        (out.depth_m, out.normals, out.scales, out.levels)
+    } else {
+        let depth = (0..full.len())
+            .map(|i| {
+                (scales_aligned[full.face[i] as usize] * full.depth_bar[i])
+                    .clamp(params.min_depth_m, params.max_depth_m)
+            })
+            .collect();
+        (depth, full.normal_bar.clone(), scales_aligned, Vec::new())
+    };
+    Ok(RefineResult {
+        method,
+        radial_depth_m: Image { width: w, height: h, pixels: depth },
+        normals_world: Image { width: w, height: h, pixels: normals },
+        confidence: Image { width: w, height: h, pixels: full.confidence.clone() },
+        merged_depth_m: Image { width: w, height: h, pixels: full.depth_bar.clone() },
+        face_index: Image { width: w, height: h, pixels: full.face.clone() },
+        scales_aligned,
+        scales_final,
+        levels,
+        invalid_face_pixels: prepared.invalid_face_pixels,
+        backend: format!(
+            "{} (CPU reference solver{})",
+            solver.name(),
+            if cfg!(target_arch = "wasm32") { ", single-threaded" } else { ", multi-threaded" }
+        ),
+        prepare_seconds,
+    })
+}
+
+/// [`refine_with`] on the CPU solver, synchronously (the CPU future is ready at once).
+pub fn refine(
+    rgb: &Image<[f32; 3]>,
+    preds: &FacePredictions,
+    method: Method,
+    params: &RefineParams,
+    progress: &mut dyn FnMut(cpu::Progress),
+) -> Result<RefineResult, SolveError> {
+    let fut = refine_with(&cpu::CpuSolver, rgb, preds, method, params, progress);
+    let mut fut = std::pin::pin!(fut);
+    let mut cx = std::task::Context::from_waker(std::task::Waker::noop());
+    match fut.as_mut().poll(&mut cx) {
+        std::task::Poll::Ready(r) => r,
+        // The CPU solver never waits; a pending future would be a GPU solver passed here by mistake.
+        std::task::Poll::Pending => Err(SolveError::BadParameter {
+            name: "solver",
+            value: 0.0,
+            why: "an asynchronous solver needs refine_with",
+        }),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn step_schedule_matches_the_reference() {
+        let p = RefineParams::default();
+        // 300 iterations, slots [2, 2, 1]: 0–119 at lr, 120–239 at lr/10, 240–299 at lr/100.
+        assert_eq!(p.lr_at(0.5, 0, 300), 0.5);
+        assert_eq!(p.lr_at(0.5, 119, 300), 0.5);
+        assert!((p.lr_at(0.5, 120, 300) - 0.05).abs() < 1e-7);
+        assert!((p.lr_at(0.5, 239, 300) - 0.05).abs() < 1e-7);
+        assert!((p.lr_at(0.5, 240, 300) - 0.005).abs() < 1e-7);
+        assert!((p.lr_at(0.5, 299, 300) - 0.005).abs() < 1e-7);
+    }
+
+    #[test]
+    fn bad_parameters_are_named() {
+        let p = RefineParams { window: 8, ..Default::default() };
+        assert!(p.validate().unwrap_err().to_string().contains("window = 8"));
+        let p = RefineParams { max_depth_m: 0.001, ..Default::default() };
+        assert!(p.validate().unwrap_err().to_string().contains("max_depth_m"));
+        assert!(RefineParams::default().validate().is_ok());
+        assert_eq!("seam".parse::<Method>(), Ok(Method::Seam));
+        assert!("fancy".parse::<Method>().is_err());
+    }
+}

@@ -1,0 +1,285 @@
+//! From face predictions to the per-level problems of the solver (METHOD.md §2 steps 2–5).
+//!
+//! Level sizes: H_l = round(H / 2^l) for l = 2, 1, 0 (coarsest first), W_l = 2·H_l. Each level
+//! merges the faces onto its own grid (nearest, ×ρ), so D̄, n̄ and the face index are exact at
+//! every level; colour is box-downsampled for the graph. Face depth that is not finite or ≤ 0 is
+//! masked (confidence 0), counted, and filled from valid neighbours so that it never propagates.
+
+use glam::Vec3;
+
+use crate::geometry::{face_size_of, CubeFace, ErpFaceMap, ErpGrid, FaceSet, Image};
+
+use super::confidence::{confidence, normals_from_erp_depth, normals_from_face_depth};
+use super::graph::{grey, Graph};
+use super::{FacePredictions, RefineParams, SolveError};
+
+/// Number of pyramid levels.
+pub const LEVELS: usize = 3;
+
+/// One level of the problem.
+#[derive(Clone, Debug)]
+pub struct Level {
+    /// ERP grid of this level.
+    pub grid: ErpGrid,
+    /// Unit ray S per pixel.
+    pub dirs: Vec<Vec3>,
+    /// D̄: merged radial depth (metres), invalid pixels filled.
+    pub depth_bar: Vec<f32>,
+    /// Whether D̄ came from a valid face pixel.
+    pub valid: Vec<bool>,
+    /// n̄: merged unit normals (world frame, toward the camera).
+    pub normal_bar: Vec<Vec3>,
+    /// Confidence m.
+    pub confidence: Vec<f32>,
+    /// Σ m (the data terms' normaliser).
+    pub confidence_sum: f32,
+    /// Face index per pixel.
+    pub face: Vec<u8>,
+    /// The neighbour graph (built only for the `rpg360` method).
+    pub graph: Option<Graph>,
+}
+
+impl Level {
+    /// Number of pixels.
+    pub fn len(&self) -> usize {
+        self.dirs.len()
+    }
+
+    /// True for an empty level (never, for a validated grid).
+    pub fn is_empty(&self) -> bool {
+        self.dirs.is_empty()
+    }
+}
+
+/// All levels, coarsest first (the last one is the full resolution).
+#[derive(Clone, Debug)]
+pub struct Prepared {
+    /// Coarsest first.
+    pub levels: Vec<Level>,
+    /// Face pixels that were not finite, ≤ 0 (masked, filled).
+    pub invalid_face_pixels: usize,
+    /// Face size F.
+    pub face_size: usize,
+}
+
+/// Box-downsamples colour to `width`×`height`.
+pub fn downsample_rgb(img: &Image<[f32; 3]>, width: usize, height: usize) -> Image<[f32; 3]> {
+    if img.width == width && img.height == height {
+        return img.clone();
+    }
+    let (sx, sy) = (img.width as f64 / width as f64, img.height as f64 / height as f64);
+    Image::from_fn(width, height, |u, v| {
+        let (x0, x1) = ((u as f64 * sx).floor() as usize, (((u + 1) as f64 * sx).ceil() as usize).min(img.width));
+        let (y0, y1) = ((v as f64 * sy).floor() as usize, (((v + 1) as f64 * sy).ceil() as usize).min(img.height));
+        let mut acc = [0.0f32; 3];
+        let mut n = 0.0;
+        for y in y0..y1.max(y0 + 1) {
+            for x in x0..x1.max(x0 + 1) {
+                let p = img.at(x.min(img.width - 1), y.min(img.height - 1));
+                for c in 0..3 {
+                    acc[c] += p[c];
+                }
+                n += 1.0;
+            }
+        }
+        acc.map(|a| a / n)
+    })
+}
+
+/// Fills invalid depth from valid 4-neighbours (repeated), then with the median of valid depth.
+fn fill_invalid(depth: &mut [f32], valid: &[bool], width: usize, height: usize) {
+    let mut known: Vec<bool> = valid.to_vec();
+    for _ in 0..64 {
+        let mut changed = false;
+        let snapshot = depth.to_vec();
+        let known_before = known.clone();
+        for v in 0..height {
+            for u in 0..width {
+                let i = v * width + u;
+                if known_before[i] {
+                    continue;
+                }
+                let mut acc = 0.0;
+                let mut n = 0;
+                let mut nb = vec![v * width + (u + 1) % width, v * width + (u + width - 1) % width];
+                if v > 0 {
+                    nb.push(i - width);
+                }
+                if v + 1 < height {
+                    nb.push(i + width);
+                }
+                for j in nb {
+                    if known_before[j] {
+                        acc += snapshot[j];
+                        n += 1;
+                    }
+                }
+                if n > 0 {
+                    depth[i] = acc / n as f32;
+                    known[i] = true;
+                    changed = true;
+                }
+            }
+        }
+        if !changed {
+            break;
+        }
+    }
+    let mut good: Vec<f32> = depth.iter().zip(&known).filter(|(_, &k)| k).map(|(&d, _)| d).collect();
+    let fallback = if good.is_empty() {
+        1.0
+    } else {
+        let mid = good.len() / 2;
+        *good.select_nth_unstable_by(mid, f32::total_cmp).1
+    };
+    for (d, k) in depth.iter_mut().zip(&known) {
+        if !k {
+            *d = fallback;
+        }
+    }
+}
+
+/// The grid of level `l` (0 = coarsest) for a full-resolution grid.
+pub fn level_grid(full: ErpGrid, l: usize) -> Result<ErpGrid, SolveError> {
+    let shift = (LEVELS - 1 - l) as i32;
+    let h = (full.height() as f64 / 2f64.powi(shift)).round() as usize;
+    ErpGrid::new(2 * h, h).map_err(|_| SolveError::TooSmallForLevels {
+        width: full.width(),
+        height: full.height(),
+        levels: LEVELS,
+        min_width: 2 * crate::geometry::MIN_ERP_HEIGHT * (1 << (LEVELS - 1)),
+    })
+}
+
+/// Sanitised faces: depth that is not finite or ≤ 0 becomes NaN; normals from the model where
+/// usable, else from the face depth. Returns the invalid count too.
+fn sanitise(preds: &FacePredictions, cam: CubeFace) -> (FaceSet<f32>, FaceSet<Vec3>, usize) {
+    let face_size = cam.size();
+    let mut invalid = 0;
+    let depth: FaceSet<f32> = std::array::from_fn(|c| {
+        preds.z_depth_m[c].map(|&z| {
+            if z.is_finite() && z > 0.0 {
+                z
+            } else {
+                invalid += 1;
+                f32::NAN
+            }
+        })
+    });
+    let normals: FaceSet<Vec3> = std::array::from_fn(|c| {
+        let from_depth = normals_from_face_depth(&depth[c], cam);
+        match &preds.normals_cam {
+            Some(model) => Image::from_fn(face_size, face_size, |i, j| {
+                let n = *model[c].at(i, j);
+                if n.is_finite() && n.length() > 1e-6 {
+                    n.normalize()
+                } else {
+                    *from_depth.at(i, j)
+                }
+            }),
+            None => from_depth,
+        }
+    });
+    (depth, normals, invalid)
+}
+
+/// Builds every level from the panorama colour and the face predictions.
+/// `with_graph`: build the neighbour graphs (needed by the `rpg360` method only).
+/// `only_full`: build only the full-resolution level (`naive`, `seam`).
+pub fn prepare(
+    rgb: &Image<[f32; 3]>,
+    preds: &FacePredictions,
+    params: &RefineParams,
+    with_graph: bool,
+    only_full: bool,
+) -> Result<Prepared, SolveError> {
+    params.validate()?;
+    let full = ErpGrid::new(rgb.width, rgb.height)?;
+    if rgb.pixels.len() != full.len() {
+        return Err(crate::geometry::GeometryError::BufferSize {
+            what: "the panorama",
+            len: rgb.pixels.len(),
+            width: rgb.width,
+            height: rgb.height,
+            expected: full.len(),
+        }
+        .into());
+    }
+    let face_size = face_size_of(&preds.z_depth_m)?;
+    if let Some(n) = &preds.normals_cam {
+        let nf = face_size_of(n)?;
+        if nf != face_size {
+            return Err(crate::geometry::GeometryError::FaceSizeMismatch {
+                face: 0,
+                width: nf,
+                height: nf,
+                expected: face_size,
+            }
+            .into());
+        }
+    }
+    let (depth_faces, normal_faces, invalid) = sanitise(preds, CubeFace::new(face_size)?);
+    let total = 6 * face_size * face_size;
+    let in_range = depth_faces
+        .iter()
+        .flat_map(|f| f.pixels.iter())
+        .filter(|&&z| z.is_finite() && z >= params.min_depth_m && z <= params.max_depth_m)
+        .count();
+    if in_range * 100 < total {
+        return Err(SolveError::NoValidDepth {
+            valid: in_range,
+            total,
+            min_m: params.min_depth_m,
+            max_m: params.max_depth_m,
+        });
+    }
+
+    let first = if only_full { LEVELS - 1 } else { 0 };
+    let mut levels = Vec::new();
+    for l in first..LEVELS {
+        let grid = level_grid(full, l)?;
+        let (w, h) = (grid.width(), grid.height());
+        let map = ErpFaceMap::new(grid, face_size)?;
+        let merged = map.merge(&depth_faces, Some(&normal_faces))?;
+        let mut depth_bar = merged.radial_depth_m.pixels;
+        let valid: Vec<bool> = depth_bar.iter().map(|d| d.is_finite() && *d > 0.0).collect();
+        fill_invalid(&mut depth_bar, &valid, w, h);
+        let dirs = grid.dirs();
+        let normal_bar: Vec<Vec3> = merged
+            .normals_world
+            .map(|n| n.pixels)
+            .unwrap_or_default()
+            .into_iter()
+            .zip(&dirs)
+            .map(|(n, s)| if n == Vec3::ZERO { -*s } else { n })
+            .collect();
+        let from_depth = normals_from_erp_depth(&depth_bar, &dirs, w, h);
+        let conf = confidence(
+            &normal_bar,
+            &from_depth,
+            &depth_bar,
+            &valid,
+            w,
+            h,
+            [params.min_depth_m, params.max_depth_m],
+            params.confidence_clip,
+        );
+        let confidence_sum = conf.iter().sum::<f32>().max(1e-6);
+        let graph = with_graph.then(|| {
+            let g = grey(&downsample_rgb(rgb, w, h));
+            Graph::build(&g, params.window, params.neighbours, params.sigma_texture, params.sigma_spatial)
+        });
+        levels.push(Level {
+            grid,
+            dirs,
+            depth_bar,
+            valid,
+            normal_bar,
+            confidence: conf,
+            confidence_sum,
+            face: merged.face_index.pixels,
+            graph,
+        });
+    }
+    Ok(Prepared { levels, invalid_face_pixels: invalid, face_size })
+}
