@@ -54,12 +54,28 @@ mod native {
                 let scene = RoomScene::random(seed);
                 let gt = scene.render_erp(grid);
                 let sim = simulate_model(&scene.render_faces(face), &errors, seed);
-                let preds = FacePredictions { z_depth_m: sim.z_depth_m, normals_cam: Some(sim.normals_cam) };
+                let preds =
+                    FacePredictions { z_depth_m: sim.z_depth_m.clone(), normals_cam: Some(sim.normals_cam.clone()) };
                 for (k, method) in [Method::Naive, Method::Seam, Method::Rpg360].into_iter().enumerate() {
                     let t = std::time::Instant::now();
                     let r = refine(&gt.rgb, &preds, method, &params, &mut |_| {}).expect("refine");
                     let secs = t.elapsed().as_secs_f64();
                     let m = evaluate_depth(&r.radial_depth_m, &gt.radial_depth_m, &opts).expect("eval");
+                    if std::env::var("RPG360_BENCH_VERBOSE").is_ok() && method != Method::Naive {
+                        let k = |s: &[f32; 6]| -> Vec<f32> {
+                            let v: Vec<f32> = (0..6).map(|c| s[c] * sim.scales[c]).collect();
+                            v.iter().map(|x| x / v[0]).collect()
+                        };
+                        eprintln!("  λ·truth aligned {:?} final {:?}", k(&r.scales_aligned), k(&r.scales_final));
+                        for l in &r.levels {
+                            let f = l.loss.first().unwrap();
+                            let e = l.loss.last().unwrap();
+                            eprintln!(
+                                "  level {} ({}): loss {:.4} → {:.4} (Lp {:.4}→{:.4}, Ld {:.4}→{:.4}, Ln {:.4}→{:.4})",
+                                l.level, l.width, f.1, e.1, f.2, e.2, f.3, e.3, f.4, e.4
+                            );
+                        }
+                    }
                     if method == Method::Rpg360 {
                         total_secs += secs;
                         prep_secs += r.prepare_seconds;

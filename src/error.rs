@@ -5,6 +5,7 @@
 use crate::geometry::GeometryError;
 use crate::io::IoError;
 use crate::metrics::MetricsError;
+use crate::optim::SolveError;
 
 /// Any error rpg360 reports.
 #[derive(Debug, thiserror::Error)]
@@ -18,6 +19,9 @@ pub enum Error {
     /// Evaluation.
     #[error(transparent)]
     Metrics(#[from] MetricsError),
+    /// Refinement (merge, alignment, optimisation).
+    #[error(transparent)]
+    Solve(#[from] SolveError),
 }
 
 /// Result with the crate's [`Error`].

@@ -109,26 +109,31 @@ pub fn upsample(
 }
 
 struct Adam {
-    m: Vec<f32>,
-    v: Vec<f32>,
+    moments: Vec<(f32, f32)>,
     t: i32,
 }
 
 impl Adam {
     fn new(n: usize) -> Self {
-        Self { m: vec![0.0; n], v: vec![0.0; n], t: 0 }
+        Self { moments: vec![(0.0, 0.0); n], t: 0 }
     }
 }
+
+const ADAM_CHUNK: usize = 8192;
 
 fn adam_step(x: &mut [f32], g: &[f32], st: &mut Adam, lr: f32, [b1, b2, eps]: [f32; 3]) {
     st.t += 1;
     let c1 = 1.0 - b1.powi(st.t);
     let c2 = 1.0 - b2.powi(st.t);
-    for k in 0..x.len() {
-        st.m[k] = b1 * st.m[k] + (1.0 - b1) * g[k];
-        st.v[k] = b2 * st.v[k] + (1.0 - b2) * g[k] * g[k];
-        x[k] -= lr * (st.m[k] / c1) / ((st.v[k] / c2).sqrt() + eps);
-    }
+    super::par::for_each_chunk_pair_mut(x, &mut st.moments, ADAM_CHUNK, 1, |chunk, xs, ms| {
+        let base = chunk * ADAM_CHUNK;
+        for (k, (x, (m, v))) in xs.iter_mut().zip(ms.iter_mut()).enumerate() {
+            let gk = g[base + k];
+            *m = b1 * *m + (1.0 - b1) * gk;
+            *v = b2 * *v + (1.0 - b2) * gk * gk;
+            *x -= lr * (*m / c1) / ((*v / c2).sqrt() + eps);
+        }
+    });
 }
 
 fn log_geomean(s: &[f32; 6]) -> f32 {

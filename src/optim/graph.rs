@@ -7,6 +7,8 @@
 //! in log space, so a pixel whose candidates all differ strongly in texture still gets a
 //! well-defined (relative) weighting instead of 0/0.
 
+use glam::Vec3;
+
 use crate::geometry::Image;
 
 use super::par;
@@ -31,9 +33,31 @@ pub fn grey(rgb: &Image<[f32; 3]>) -> Image<f32> {
     rgb.map(|c| 0.299 * c[0] + 0.587 * c[1] + 0.114 * c[2])
 }
 
+/// Geometry that the edge weights may also respect: the aligned input depth and normals.
+#[derive(Clone, Copy, Debug)]
+pub struct GeometryGuide<'a> {
+    /// λ·D̄ per pixel (radial metres).
+    pub depth_m: &'a [f32],
+    /// n̄ per pixel.
+    pub normals: &'a [Vec3],
+    /// S per pixel.
+    pub dirs: &'a [Vec3],
+    /// σ_g of the relative point-to-plane distance n̄_i·(P_i − P_j)/D_i.
+    pub sigma_rel: f32,
+}
+
 impl Graph {
-    /// Builds the graph on an ERP grey image.
-    pub fn build(grey: &Image<f32>, window: usize, neighbours: usize, sigma_texture: f32, sigma_spatial: f32) -> Self {
+    /// Builds the graph on an ERP grey image. With a [`GeometryGuide`], each weight is also
+    /// multiplied by exp(−(n̄_i·(P_i − P_j)/D_i)² / (2σ_g²)): neighbours off pixel i's plane
+    /// (across a depth edge) are not chosen, whatever their texture.
+    pub fn build(
+        grey: &Image<f32>,
+        window: usize,
+        neighbours: usize,
+        sigma_texture: f32,
+        sigma_spatial: f32,
+        geometry: Option<GeometryGuide<'_>>,
+    ) -> Self {
         let (w, h) = (grey.width, grey.height);
         let n = w * h;
         let r = (window / 2) as i64;
@@ -73,7 +97,13 @@ impl Graph {
                         }
                         let j = vv as usize * w + col(u + dx);
                         let d2: f32 = patches[i].iter().zip(&patches[j]).map(|(a, b)| (a - b) * (a - b)).sum();
-                        let log_w = -d2 * inv_2q - (dx * dx + dy * dy) as f32 * inv_2s;
+                        let mut log_w = -d2 * inv_2q - (dx * dx + dy * dy) as f32 * inv_2s;
+                        if let Some(g) = &geometry {
+                            let pi = g.dirs[i] * g.depth_m[i];
+                            let pj = g.dirs[j] * g.depth_m[j];
+                            let rel = g.normals[i].dot(pi - pj) / g.depth_m[i];
+                            log_w -= rel * rel / (2.0 * g.sigma_rel * g.sigma_rel);
+                        }
                         cand.push((log_w, j as u32));
                     }
                 }
@@ -144,7 +174,7 @@ mod tests {
     fn weights_sum_to_one_and_respect_texture_edges() {
         // Left half dark, right half bright: neighbours of a pixel next to the edge stay on its side.
         let img = Image::from_fn(64, 32, |u, _| if (16..48).contains(&u) { 0.9 } else { 0.1 });
-        let g = Graph::build(&img, 9, 20, 0.07, 3.0);
+        let g = Graph::build(&img, 9, 20, 0.07, 3.0, None);
         for i in 0..g.len() {
             let s: f32 = g.weight[i * 20..(i + 1) * 20].iter().sum();
             assert!((s - 1.0).abs() < 1e-5, "pixel {i}: {s}");
@@ -158,7 +188,7 @@ mod tests {
     #[test]
     fn columns_wrap_and_rows_do_not() {
         let img = Image::filled(32, 16, 0.5);
-        let g = Graph::build(&img, 9, 20, 0.07, 3.0);
+        let g = Graph::build(&img, 9, 20, 0.07, 3.0, None);
         let i = 5 * 32; // u = 0
         let wrapped = (0..20).any(|s| g.nbr[i * 20 + s] as usize % 32 >= 28);
         assert!(wrapped, "u = 0 has neighbours at u = W − 1 …");

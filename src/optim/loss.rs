@@ -10,18 +10,18 @@
 //! ∂g_i/∂D_i = Σ_j (e_ij/g_i) w_ij n̂_i·S_i,  ∂g_i/∂D_j = −(e_ij/g_i) w_ij n̂_i·S_j,
 //! ∂g_i/∂n̂_i = Σ_j (e_ij/g_i) w_ij (P_i − P_j),  ∂h_ij/∂n̂_i = −∂h_ij/∂n̂_j = (n̂_i − n̂_j)/h_ij.
 //! Terms that land on a neighbour j are gathered through the graph's reverse adjacency (no
-//! scatter), the same scheme the GPU kernels use. Per-pixel arithmetic is f64; ε_p, ε_n only keep
+//! scatter), the same scheme the GPU kernels use. Per-pixel arithmetic is f32 (reductions f64); ε_p, ε_n only keep
 //! the square roots differentiable at 0.
 
-use glam::{DVec3, Vec3};
+use glam::{Vec3, Vec3A};
 
 use super::graph::Graph;
 use super::par;
 use super::prepare::Level;
 use super::RefineParams;
 
-const EPS_PLANE: f64 = 1e-12;
-const EPS_NORMAL: f64 = 1e-10;
+const EPS_PLANE: f32 = 1e-12;
+const EPS_NORMAL: f32 = 1e-10;
 
 /// The loss terms (unweighted) and the weighted total.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
@@ -36,7 +36,8 @@ pub struct LossParts {
     pub normal: f64,
 }
 
-/// Gradient of the total loss.
+/// Gradient of the total loss, with the scratch buffers of its computation (reused across
+/// iterations so that the hot loop allocates nothing).
 #[derive(Clone, Debug)]
 pub struct Gradient {
     /// ∂L/∂D per pixel.
@@ -45,24 +46,38 @@ pub struct Gradient {
     pub normal: Vec<Vec3>,
     /// ∂L/∂λ_c.
     pub scale: [f64; 6],
+    nhat: Vec<Vec3A>,
+    point: Vec<Vec3A>,
+    own: Vec<Own>,
+    packed: Vec<(f32, Vec3)>,
+    /// Per edge (i, s): (e_is·w_is/g_i, α·w_is/h_is), written by pass 1, read by pass 2.
+    edge: Vec<[f32; 2]>,
 }
 
 impl Gradient {
     /// A zero gradient for `n` pixels.
     pub fn zeros(n: usize) -> Self {
-        Self { depth: vec![0.0; n], normal: vec![Vec3::ZERO; n], scale: [0.0; 6] }
+        Self {
+            depth: vec![0.0; n],
+            normal: vec![Vec3::ZERO; n],
+            scale: [0.0; 6],
+            nhat: vec![Vec3A::ZERO; n],
+            point: vec![Vec3A::ZERO; n],
+            own: vec![Own::default(); n],
+            packed: vec![(0.0, Vec3::ZERO); n],
+            edge: Vec::new(),
+        }
     }
 }
 
-#[derive(Clone, Copy, Default)]
+#[derive(Clone, Copy, Debug, Default)]
 struct Own {
-    g: f64,
-    grad_d: f64,
-    grad_nhat: DVec3,
-    planar: f64,
+    grad_d: f32,
+    grad_nhat: Vec3A,
+    planar: f32,
 }
 
-fn sign(x: f64) -> f64 {
+fn sign(x: f32) -> f32 {
     if x > 0.0 {
         1.0
     } else if x < 0.0 {
@@ -72,7 +87,7 @@ fn sign(x: f64) -> f64 {
     }
 }
 
-const CHUNK: usize = 4096;
+const CHUNK: usize = 2048;
 
 /// Loss and gradient at (D, n, λ) on one level.
 pub fn loss_and_gradient(
@@ -86,28 +101,44 @@ pub fn loss_and_gradient(
 ) -> LossParts {
     let n = level.len();
     let k = graph.k;
-    let alpha = p.alpha as f64;
-    let nhat: Vec<DVec3> = par::map_range(n, |i| normal[i].as_dvec3().normalize_or(level.dirs[i].as_dvec3() * -1.0));
-    let point: Vec<DVec3> = par::map_range(n, |i| level.dirs[i].as_dvec3() * depth[i] as f64);
-
-    // Pass 1: each pixel's own terms.
-    let mut own = vec![Own::default(); n];
-    par::for_each_chunk_mut(&mut own, CHUNK, |chunk, out| {
+    let alpha = p.alpha;
+    if grad.nhat.len() != n {
+        *grad = Gradient::zeros(n);
+    }
+    let dirs = &level.dirs;
+    par::for_each_chunk_mut(&mut grad.nhat, CHUNK, |chunk, out| {
         for (local, o) in out.iter_mut().enumerate() {
             let i = chunk * CHUNK + local;
-            let (ni, pi, si) = (nhat[i], point[i], level.dirs[i].as_dvec3());
-            let mut sum_e2 = 0.0;
-            let mut grad_n_plane = DVec3::ZERO;
-            let mut sum_we = 0.0;
-            let mut smooth = 0.0;
-            let mut grad_n_smooth = DVec3::ZERO;
-            for s in 0..k {
-                let e_id = i * k + s;
-                let w = graph.weight[e_id] as f64;
+            *o = Vec3A::from(normal[i]).normalize_or(-Vec3A::from(dirs[i]));
+        }
+    });
+    par::for_each_chunk_mut(&mut grad.point, CHUNK, |chunk, out| {
+        for (local, o) in out.iter_mut().enumerate() {
+            let i = chunk * CHUNK + local;
+            *o = Vec3A::from(dirs[i]) * depth[i];
+        }
+    });
+    let (nhat, point) = (&grad.nhat, &grad.point);
+
+    // Pass 1: each pixel's own terms, and the per-edge factors pass 2 needs.
+    grad.edge.resize(n * k, [0.0; 2]);
+    par::for_each_chunk_pair_mut(&mut grad.own, &mut grad.edge, CHUNK, k, |chunk, out, edge_out| {
+        for (local, o) in out.iter_mut().enumerate() {
+            let i = chunk * CHUNK + local;
+            let edge_factors = &mut edge_out[local * k..(local + 1) * k];
+            let (ni, pi) = (nhat[i], point[i]);
+            let mut sum_e2 = 0.0f32;
+            let mut sum_we = 0.0f32;
+            let mut grad_n_plane = Vec3A::ZERO;
+            let mut smooth = 0.0f32;
+            let mut grad_n_smooth = Vec3A::ZERO;
+            let edges = i * k..(i + 1) * k;
+            for (s, (&j, &w)) in graph.nbr[edges.clone()].iter().zip(&graph.weight[edges]).enumerate() {
                 if w == 0.0 {
+                    edge_factors[s] = [0.0; 2];
                     continue;
                 }
-                let j = graph.nbr[e_id] as usize;
+                let j = j as usize;
                 let diff = pi - point[j];
                 let e = w * ni.dot(diff);
                 sum_e2 += e * e;
@@ -117,88 +148,110 @@ pub fn loss_and_gradient(
                 let h = (dn.length_squared() + EPS_NORMAL).sqrt();
                 smooth += w * h;
                 grad_n_smooth += dn * (w / h);
+                edge_factors[s] = [e * w, alpha * w / h];
             }
             let g = (sum_e2 + EPS_PLANE).sqrt();
+            let inv_g = 1.0 / g;
+            for f in edge_factors.iter_mut() {
+                f[0] *= inv_g;
+            }
             *o = Own {
-                g,
-                grad_d: sum_we / g * ni.dot(si),
-                grad_nhat: grad_n_plane / g + grad_n_smooth * alpha,
+                grad_d: sum_we * inv_g * ni.dot(Vec3A::from(dirs[i])),
+                grad_nhat: grad_n_plane * inv_g + grad_n_smooth * alpha,
                 planar: g + alpha * smooth,
             };
         }
     });
+    let own = &grad.own;
+    let edge = &grad.edge;
 
     // Pass 2: gather the terms that pixel q receives as somebody's neighbour, then data terms.
-    let planar_scale = p.w_planar as f64 / n as f64;
-    let data_scale = 1.0 / level.confidence_sum as f64;
-    let (wd, wn) = (p.w_depth as f64, p.w_normal as f64);
-    let mut out_d = std::mem::take(&mut grad.depth);
-    let mut out_n = std::mem::take(&mut grad.normal);
-    out_d.resize(n, 0.0);
-    out_n.resize(n, Vec3::ZERO);
-    let mut packed: Vec<(f32, Vec3)> = vec![(0.0, Vec3::ZERO); n];
+    let planar_scale = p.w_planar / n as f32;
+    let data_scale = 1.0 / level.confidence_sum;
+    let (wd, wn) = (p.w_depth, p.w_normal);
+    let depth_out = &mut grad.depth;
+    let normal_out = &mut grad.normal;
+    depth_out.resize(n, 0.0);
+    normal_out.resize(n, Vec3::ZERO);
+    let gather = |q: usize| -> (f32, Vec3) {
+        let (nq, sq) = (nhat[q], Vec3A::from(dirs[q]));
+        let mut gd = own[q].grad_d;
+        let mut gn = own[q].grad_nhat;
+        for &e_id in &graph.rev_edge[graph.rev_offset[q] as usize..graph.rev_offset[q + 1] as usize] {
+            let e_id = e_id as usize;
+            let ni = nhat[e_id / k];
+            let [plane, smooth] = edge[e_id];
+            gd -= plane * ni.dot(sq);
+            gn -= (ni - nq) * smooth;
+        }
+        gd *= planar_scale;
+        gn *= planar_scale;
+        let m = level.confidence[q];
+        if m > 0.0 {
+            let c = level.face[q] as usize;
+            let r = depth[q] - scale[c] * level.depth_bar[q];
+            gd += wd * sign(r) * m * data_scale;
+            let dn = nq - Vec3A::from(level.normal_bar[q]);
+            gn += Vec3A::new(sign(dn.x), sign(dn.y), sign(dn.z)) * (wn * m * data_scale);
+        }
+        // Through the normalisation n̂ = n/‖n‖.
+        let len = Vec3A::from(normal[q]).length().max(1e-12);
+        let g_n = (gn - nq * nq.dot(gn)) / len;
+        (gd, g_n.into())
+    };
+    let mut packed = std::mem::take(&mut grad.packed);
+    packed.resize(n, (0.0, Vec3::ZERO));
     par::for_each_chunk_mut(&mut packed, CHUNK, |chunk, out| {
-        for (local, slot) in out.iter_mut().enumerate() {
-            let q = chunk * CHUNK + local;
-            let (nq, pq, sq) = (nhat[q], point[q], level.dirs[q].as_dvec3());
-            let mut gd = own[q].grad_d;
-            let mut gn = own[q].grad_nhat;
-            for &e_id in &graph.rev_edge[graph.rev_offset[q] as usize..graph.rev_offset[q + 1] as usize] {
-                let e_id = e_id as usize;
-                let i = e_id / k;
-                let w = graph.weight[e_id] as f64;
-                let ni = nhat[i];
-                let e = w * ni.dot(point[i] - pq);
-                gd -= e / own[i].g * w * ni.dot(sq);
-                let dn = ni - nq;
-                let h = (dn.length_squared() + EPS_NORMAL).sqrt();
-                gn -= dn * (alpha * w / h);
-            }
-            gd *= planar_scale;
-            gn *= planar_scale;
-            let m = level.confidence[q] as f64;
-            if m > 0.0 {
-                let c = level.face[q] as usize;
-                let r = depth[q] as f64 - scale[c] as f64 * level.depth_bar[q] as f64;
-                gd += wd * sign(r) * m * data_scale;
-                let dn = nq - level.normal_bar[q].as_dvec3();
-                gn += DVec3::new(sign(dn.x), sign(dn.y), sign(dn.z)) * (wn * m * data_scale);
-            }
-            // Through the normalisation n̂ = n/‖n‖.
-            let len = normal[q].as_dvec3().length().max(1e-12);
-            let g_n = (gn - nq * nq.dot(gn)) / len;
-            *slot = (gd as f32, g_n.as_vec3());
+        for (local, o) in out.iter_mut().enumerate() {
+            *o = gather(chunk * CHUNK + local);
         }
     });
-    for (q, (gd, gn)) in packed.into_iter().enumerate() {
-        out_d[q] = gd;
-        out_n[q] = gn;
-    }
-    grad.depth = out_d;
-    grad.normal = out_n;
-
-    // Reductions: the loss terms and ∂L/∂λ.
-    let planar: f64 = own.iter().map(|o| o.planar).sum::<f64>() / n as f64;
-    let mut l_d = 0.0;
-    let mut l_n = 0.0;
-    let mut g_scale = [0.0f64; 6];
-    for q in 0..n {
-        let m = level.confidence[q] as f64;
-        if m == 0.0 {
-            continue;
+    par::for_each_chunk_pair_mut(depth_out, normal_out, CHUNK, 1, |chunk, ds, ns| {
+        let base = chunk * CHUNK;
+        for (k, (d, nn)) in ds.iter_mut().zip(ns.iter_mut()).enumerate() {
+            (*d, *nn) = packed[base + k];
         }
-        let c = level.face[q] as usize;
-        let dbar = level.depth_bar[q] as f64;
-        let r = depth[q] as f64 - scale[c] as f64 * dbar;
-        l_d += r.abs() * m;
-        g_scale[c] -= wd * sign(r) * dbar * m * data_scale;
-        let dn = nhat[q] - level.normal_bar[q].as_dvec3();
-        l_n += (dn.x.abs() + dn.y.abs() + dn.z.abs()) * m;
+    });
+    grad.packed = packed;
+
+    // Reductions: the loss terms and ∂L/∂λ (in f64), per chunk then summed in chunk order so the
+    // result does not depend on the thread count.
+    let chunks = n.div_ceil(CHUNK);
+    let partial: Vec<[f64; 9]> = par::map_range(chunks, |chunk| {
+        let mut acc = [0.0f64; 9];
+        for q in chunk * CHUNK..((chunk + 1) * CHUNK).min(n) {
+            acc[8] += own[q].planar as f64;
+            let m = level.confidence[q] as f64;
+            if m == 0.0 {
+                continue;
+            }
+            let c = level.face[q] as usize;
+            let dbar = level.depth_bar[q] as f64;
+            let r = depth[q] as f64 - scale[c] as f64 * dbar;
+            acc[6] += r.abs() * m;
+            acc[c] -= wd as f64 * (sign(r as f32) as f64) * dbar * m;
+            let dn = nhat[q] - Vec3A::from(level.normal_bar[q]);
+            acc[7] += (dn.x.abs() + dn.y.abs() + dn.z.abs()) as f64 * m;
+        }
+        acc
+    });
+    let mut total = [0.0f64; 9];
+    for acc in &partial {
+        for (t, a) in total.iter_mut().zip(acc) {
+            *t += a;
+        }
     }
-    l_d *= data_scale;
-    l_n *= data_scale;
-    grad.scale = g_scale;
-    LossParts { total: p.w_planar as f64 * planar + wd * l_d + wn * l_n, planar, depth: l_d, normal: l_n }
+    let planar = total[8] / n as f64;
+    let (l_d, l_n) = (total[6], total[7]);
+    let g_scale: [f64; 6] = std::array::from_fn(|c| total[c]);
+    let ds = data_scale as f64;
+    grad.scale = g_scale.map(|g| g * ds);
+    LossParts {
+        total: p.w_planar as f64 * planar + wd as f64 * l_d * ds + wn as f64 * l_n * ds,
+        planar,
+        depth: l_d * ds,
+        normal: l_n * ds,
+    }
 }
 
 #[cfg(test)]
@@ -216,7 +269,8 @@ mod tests {
         let faces = scene.render_faces(CubeFace::new(16).unwrap());
         let preds = FacePredictions { z_depth_m: faces.z_depth_m, normals_cam: Some(faces.normals_cam) };
         let params = RefineParams::default();
-        let prepared = prepare(&rgb, &preds, &params, true, true).unwrap();
+        let mut prepared = prepare(&rgb, &preds, &params, true, true).unwrap();
+        crate::optim::prepare::build_graphs(&mut prepared, &[1.0; 6], &params);
         (prepared.levels.into_iter().next_back().unwrap(), params)
     }
 

@@ -93,6 +93,9 @@ pub struct RefineParams {
     pub sigma_texture: f32,
     /// Spatial bandwidth σ_s (pixels).
     pub sigma_spatial: f32,
+    /// Geometric bandwidth σ_g of the edge weights (relative point-to-plane distance on the
+    /// aligned input; 0 = texture and space only, as in the paper).
+    pub sigma_geometry: f32,
     /// α: weight of normal smoothness inside L_p.
     pub alpha: f32,
     /// Weight of L_p.
@@ -131,6 +134,7 @@ impl Default for RefineParams {
             neighbours: 20,
             sigma_texture: 0.07,
             sigma_spatial: 3.0,
+            sigma_geometry: 0.05,
             alpha: 0.5,
             w_planar: 50.0,
             w_depth: 0.5,
@@ -139,7 +143,7 @@ impl Default for RefineParams {
             iterations: [300, 150, 30],
             learning_rates: [0.5, 0.05, 0.005],
             lr_slots: vec![2, 2, 1],
-            depth_lr_m: 0.02,
+            depth_lr_m: 0.1,
             normal_lr: 0.02,
             scale_lr: 0.002,
             adam: [0.9, 0.999, 1e-8],
@@ -152,6 +156,9 @@ impl RefineParams {
     /// Checks every parameter; the error names the bad one.
     pub fn validate(&self) -> Result<(), SolveError> {
         let bad = |name, value: f64, why| Err(SolveError::BadParameter { name, value, why });
+        if !(self.sigma_geometry >= 0.0 && self.sigma_geometry.is_finite()) {
+            return bad("sigma_geometry", self.sigma_geometry as f64, "must be zero (off) or positive");
+        }
         if !(self.min_depth_m > 0.0 && self.min_depth_m.is_finite()) {
             return bad("min_depth_m", self.min_depth_m as f64, "must be positive");
         }
@@ -280,7 +287,7 @@ pub async fn refine_with<S: cpu::Solver>(
     progress: &mut dyn FnMut(cpu::Progress),
 ) -> Result<RefineResult, SolveError> {
     let start = web_time::Instant::now();
-    let prepared = prepare::prepare(rgb, preds, params, method == Method::Rpg360, method != Method::Rpg360)?;
+    let mut prepared = prepare::prepare(rgb, preds, params, method == Method::Rpg360, method != Method::Rpg360)?;
     let full = &prepared.levels[prepared.levels.len() - 1];
     let (w, h) = (full.grid.width(), full.grid.height());
     let scales_aligned = match method {
@@ -294,7 +301,11 @@ pub async fn refine_with<S: cpu::Solver>(
             s
         }
     };
+    if method == Method::Rpg360 {
+        prepare::build_graphs(&mut prepared, &scales_aligned, params);
+    }
     let prepare_seconds = start.elapsed().as_secs_f64();
+    let full = &prepared.levels[prepared.levels.len() - 1];
     let (depth, normals, scales_final, levels) = if method == Method::Rpg360 {
         let out = solver.solve(&prepared, scales_aligned, params, progress).await?;
         (out.depth_m, out.normals, out.scales, out.levels)

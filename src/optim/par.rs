@@ -26,3 +26,26 @@ pub fn map_range<T: Send>(n: usize, f: impl Fn(usize) -> T + Sync + Send) -> Vec
         (0..n).map(f).collect()
     }
 }
+
+/// Calls `f(chunk_index, a_chunk, b_chunk)` over two slices cut into the same number of chunks:
+/// `a` in chunks of `chunk_len`, `b` in chunks of `chunk_len * b_per_a` (b holds `b_per_a`
+/// elements per element of a).
+pub fn for_each_chunk_pair_mut<A: Send, B: Send>(
+    a: &mut [A],
+    b: &mut [B],
+    chunk_len: usize,
+    b_per_a: usize,
+    f: impl Fn(usize, &mut [A], &mut [B]) + Sync + Send,
+) {
+    let c = chunk_len.max(1);
+    let cb = c * b_per_a.max(1);
+    #[cfg(not(target_arch = "wasm32"))]
+    {
+        use rayon::prelude::*;
+        a.par_chunks_mut(c).zip(b.par_chunks_mut(cb)).enumerate().for_each(|(k, (x, y))| f(k, x, y));
+    }
+    #[cfg(target_arch = "wasm32")]
+    {
+        a.chunks_mut(c).zip(b.chunks_mut(cb)).enumerate().for_each(|(k, (x, y))| f(k, x, y));
+    }
+}

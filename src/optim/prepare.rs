@@ -10,7 +10,7 @@ use glam::Vec3;
 use crate::geometry::{face_size_of, CubeFace, ErpFaceMap, ErpGrid, FaceSet, Image};
 
 use super::confidence::{confidence, normals_from_erp_depth, normals_from_face_depth};
-use super::graph::{grey, Graph};
+use super::graph::{grey, GeometryGuide, Graph};
 use super::{FacePredictions, RefineParams, SolveError};
 
 /// Number of pyramid levels.
@@ -35,7 +35,9 @@ pub struct Level {
     pub confidence_sum: f32,
     /// Face index per pixel.
     pub face: Vec<u8>,
-    /// The neighbour graph (built only for the `rpg360` method).
+    /// Grey level of the colour at this level (kept for the graph, `rpg360` only).
+    pub grey: Option<Image<f32>>,
+    /// The neighbour graph (built by [`build_graphs`] once the scales are known, `rpg360` only).
     pub graph: Option<Graph>,
 }
 
@@ -265,10 +267,6 @@ pub fn prepare(
             params.confidence_clip,
         );
         let confidence_sum = conf.iter().sum::<f32>().max(1e-6);
-        let graph = with_graph.then(|| {
-            let g = grey(&downsample_rgb(rgb, w, h));
-            Graph::build(&g, params.window, params.neighbours, params.sigma_texture, params.sigma_spatial)
-        });
         levels.push(Level {
             grid,
             dirs,
@@ -278,8 +276,31 @@ pub fn prepare(
             confidence: conf,
             confidence_sum,
             face: merged.face_index.pixels,
-            graph,
+            grey: with_graph.then(|| grey(&downsample_rgb(rgb, w, h))),
+            graph: None,
         });
     }
     Ok(Prepared { levels, invalid_face_pixels: invalid, face_size })
+}
+
+/// Builds every level's graph; the geometric edge term uses λ·D̄ with the aligned scales.
+pub fn build_graphs(prepared: &mut Prepared, scales: &[f32; 6], params: &RefineParams) {
+    for level in &mut prepared.levels {
+        let Some(grey) = &level.grey else { continue };
+        let depth: Vec<f32> = (0..level.len()).map(|i| scales[level.face[i] as usize] * level.depth_bar[i]).collect();
+        let guide = (params.sigma_geometry > 0.0).then_some(GeometryGuide {
+            depth_m: &depth,
+            normals: &level.normal_bar,
+            dirs: &level.dirs,
+            sigma_rel: params.sigma_geometry,
+        });
+        level.graph = Some(Graph::build(
+            grey,
+            params.window,
+            params.neighbours,
+            params.sigma_texture,
+            params.sigma_spatial,
+            guide,
+        ));
+    }
 }

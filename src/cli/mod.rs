@@ -9,7 +9,11 @@ use clap::{Parser, Subcommand};
 use rpg360::geometry::{erp_from_faces_colour, faces_from_erp_colour, ErpGrid, FaceSet};
 use rpg360::io::{self as rio, IoError};
 use rpg360::metrics::{evaluate_depth, EvalOptions};
-use rpg360::synth::RoomScene;
+use rpg360::synth::{simulate_model, ModelErrors, RoomScene};
+use rpg360::CubeFace;
+
+mod refine;
+use refine::{refine_command, RefineArgs};
 
 /// Errors of the command line: file system problems with the path, or a library error.
 #[derive(Debug, thiserror::Error)]
@@ -72,7 +76,20 @@ enum Command {
         /// Output folder (created if missing).
         #[arg(long)]
         out: PathBuf,
+        /// Also write the six faces a perspective model would give (DIR/faces/depth_c.npy,
+        /// normal_c.npy) with simulated model errors (per-face scale U[0.6, 1.6], ±5 % warp,
+        /// 2 % noise, 3° normal noise), ready for `rpg360 refine --faces DIR/faces`.
+        #[arg(long)]
+        faces: bool,
+        /// Face size for --faces (default width / 4).
+        #[arg(long)]
+        face_size: Option<usize>,
+        /// With --faces: exact faces, no simulated errors.
+        #[arg(long)]
+        exact: bool,
     },
+    /// Refine per-face depth predictions into one consistent ERP depth map (RPG360).
+    Refine(RefineArgs),
     /// Evaluate a predicted depth map against ground truth; prints one JSON object.
     Eval {
         /// Predicted radial depth (.npy float32 metres, or uint16 PNG millimetres).
@@ -145,7 +162,8 @@ fn run(command: Command) -> CliResult<()> {
             write(&out, &rio::encode_png_rgb(&erp).map_err(rpg360::Error::from)?)?;
             eprintln!("wrote {}×{} panorama to {}", grid.width(), grid.height(), out.display());
         }
-        Command::Synth { seed, width, out } => {
+        Command::Refine(args) => refine_command(args)?,
+        Command::Synth { seed, width, out, faces, face_size, exact } => {
             let grid = ErpGrid::from_width(width).map_err(rpg360::Error::from)?;
             let r = RoomScene::random(seed).render_erp(grid);
             make_dir(&out)?;
@@ -154,6 +172,26 @@ fn run(command: Command) -> CliResult<()> {
             write(&out.join("depth.npy"), &rio::write_npy_f32_2d(&r.radial_depth_m).map_err(enc)?)?;
             write(&out.join("depth16.png"), &rio::encode_depth_png16_mm(&r.radial_depth_m).map_err(enc)?)?;
             write(&out.join("normals.npy"), &rio::write_npy_f32_vec3(&r.normals_world).map_err(enc)?)?;
+            if faces {
+                let cam = CubeFace::new(face_size.unwrap_or(width / 4)).map_err(rpg360::Error::from)?;
+                let exact_faces = RoomScene::random(seed).render_faces(cam);
+                let (z, n) = if exact {
+                    (exact_faces.z_depth_m, exact_faces.normals_cam)
+                } else {
+                    let sim = simulate_model(&exact_faces, &ModelErrors::default(), seed);
+                    write(
+                        &out.join("face_scales.json"),
+                        serde_json::to_string(&sim.scales).unwrap_or_default().as_bytes(),
+                    )?;
+                    (sim.z_depth_m, sim.normals_cam)
+                };
+                let dir = out.join("faces");
+                make_dir(&dir)?;
+                for c in 0..6 {
+                    write(&dir.join(format!("depth_{c}.npy")), &rio::write_npy_f32_2d(&z[c]).map_err(enc)?)?;
+                    write(&dir.join(format!("normal_{c}.npy")), &rio::write_npy_f32_vec3(&n[c]).map_err(enc)?)?;
+                }
+            }
             eprintln!("wrote synthetic room {seed} at {}×{} to {}", grid.width(), grid.height(), out.display());
         }
         Command::Eval { pred, gt, max_depth, crop, no_align } => {

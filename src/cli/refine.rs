@@ -1,0 +1,229 @@
+//! `rpg360 refine`: bring your own per-face predictions, get one consistent ERP depth map.
+
+use std::path::{Path, PathBuf};
+
+use clap::Args;
+use rpg360::geometry::{FaceSet, Image};
+use rpg360::io as rio;
+use rpg360::optim::{refine, FacePredictions, Method, RefineParams};
+
+use super::{in_file, make_dir, read, write, CliError, CliResult};
+
+fn parse3<T: std::str::FromStr>(s: &str) -> Result<[T; 3], String> {
+    let parts: Vec<T> = s
+        .split(',')
+        .map(|x| x.trim().parse::<T>())
+        .collect::<Result<_, _>>()
+        .map_err(|_| format!("'{s}' is not a comma-separated list of numbers"))?;
+    parts.try_into().map_err(|_| format!("'{s}' must have exactly 3 values, coarsest level first"))
+}
+
+/// Arguments of `rpg360 refine`; defaults are METHOD.md's.
+#[derive(Args, Debug)]
+pub struct RefineArgs {
+    /// The colour panorama (PNG/JPEG, width = 2 × height), used for the texture-weighted graph.
+    #[arg(long)]
+    rgb: PathBuf,
+    /// Folder with depth_0 … depth_5 (.npy float32 F×F z-depth in metres, or .png uint16 mm)
+    /// and optionally normal_0.npy … normal_5.npy (float32 F×F×3, face camera frame).
+    #[arg(long)]
+    faces: PathBuf,
+    /// Output folder (created if missing).
+    #[arg(long)]
+    out: PathBuf,
+    /// naive (merge only), seam (robust face alignment) or rpg360 (alignment + graph optimisation).
+    #[arg(long, default_value = "rpg360")]
+    method: Method,
+    /// Solver backend: cpu (the GPU backend comes with its own issue; auto picks cpu until then).
+    #[arg(long, default_value = "cpu")]
+    backend: String,
+    /// Valid depth range, lower end (metres).
+    #[arg(long, default_value_t = 0.01)]
+    min_depth: f32,
+    /// Valid depth range, upper end (metres; outdoor scenes need more).
+    #[arg(long, default_value_t = 10.0)]
+    max_depth: f32,
+    /// Neighbour window (odd, pixels).
+    #[arg(long, default_value_t = 9)]
+    window: usize,
+    /// Neighbours kept per pixel.
+    #[arg(long, default_value_t = 20)]
+    neighbours: usize,
+    /// Texture bandwidth σ_Q.
+    #[arg(long, default_value_t = 0.07)]
+    sigma_texture: f32,
+    /// Spatial bandwidth σ_s (pixels).
+    #[arg(long, default_value_t = 3.0)]
+    sigma_spatial: f32,
+    /// Geometric edge bandwidth σ_g (relative point-to-plane distance; 0 = paper's texture-only graph).
+    #[arg(long, default_value_t = 0.05)]
+    sigma_geometry: f32,
+    /// α: normal smoothness inside L_p.
+    #[arg(long, default_value_t = 0.5)]
+    alpha: f32,
+    /// Weight of L_p.
+    #[arg(long, default_value_t = 50.0)]
+    w_planar: f32,
+    /// Weight of L_d.
+    #[arg(long, default_value_t = 0.5)]
+    w_depth: f32,
+    /// Weight of L_n.
+    #[arg(long, default_value_t = 10.0)]
+    w_normal: f32,
+    /// Confidence clip, lower end.
+    #[arg(long, default_value_t = 0.35)]
+    confidence_min: f32,
+    /// Iterations per level, coarsest first.
+    #[arg(long, default_value = "300,150,30", value_parser = parse3::<usize>)]
+    iterations: [usize; 3],
+    /// Base learning rate per level, coarsest first.
+    #[arg(long, default_value = "0.5,0.05,0.005", value_parser = parse3::<f32>)]
+    learning_rates: [f32; 3],
+    /// Depth step per unit learning rate (metres).
+    #[arg(long)]
+    depth_lr: Option<f32>,
+    /// Normal step per unit learning rate.
+    #[arg(long)]
+    normal_lr: Option<f32>,
+    /// λ step per unit learning rate.
+    #[arg(long)]
+    scale_lr: Option<f32>,
+    /// Anchor the scale to this camera height above the floor (metres) instead of the
+    /// geometric mean of the face scales.
+    #[arg(long)]
+    camera_height: Option<f32>,
+}
+
+impl RefineArgs {
+    fn params(&self) -> RefineParams {
+        let d = RefineParams::default();
+        RefineParams {
+            min_depth_m: self.min_depth,
+            max_depth_m: self.max_depth,
+            window: self.window,
+            neighbours: self.neighbours,
+            sigma_texture: self.sigma_texture,
+            sigma_spatial: self.sigma_spatial,
+            sigma_geometry: self.sigma_geometry,
+            alpha: self.alpha,
+            w_planar: self.w_planar,
+            w_depth: self.w_depth,
+            w_normal: self.w_normal,
+            confidence_clip: [self.confidence_min, 1.0],
+            iterations: self.iterations,
+            learning_rates: self.learning_rates,
+            depth_lr_m: self.depth_lr.unwrap_or(d.depth_lr_m),
+            normal_lr: self.normal_lr.unwrap_or(d.normal_lr),
+            scale_lr: self.scale_lr.unwrap_or(d.scale_lr),
+            camera_height_m: self.camera_height,
+            ..d
+        }
+    }
+}
+
+/// Reads the six faces of a folder, in the formats `rpg360 run` writes.
+pub fn read_faces(dir: &Path) -> CliResult<FacePredictions> {
+    let mut depth = Vec::with_capacity(6);
+    for c in 0..6 {
+        let npy = dir.join(format!("depth_{c}.npy"));
+        let png = dir.join(format!("depth_{c}.png"));
+        let img = if npy.exists() {
+            in_file(&npy, rio::read_npy_f32_2d(&read(&npy)?))?
+        } else if png.exists() {
+            in_file(&png, rio::decode_depth_png16(&read(&png)?, 1000.0))?
+        } else {
+            return Err(CliError::Usage(format!(
+                "missing face {c}: expected {} or {} (faces are numbered 0..5: +x, −x, +y, −y, +z, −z)",
+                npy.display(),
+                png.display()
+            )));
+        };
+        depth.push(img);
+    }
+    let normal_paths: Vec<PathBuf> = (0..6).map(|c| dir.join(format!("normal_{c}.npy"))).collect();
+    let present = normal_paths.iter().filter(|p| p.exists()).count();
+    let normals_cam = match present {
+        0 => None,
+        6 => {
+            let mut v = Vec::with_capacity(6);
+            for p in &normal_paths {
+                v.push(in_file(p, rio::read_npy_f32_vec3(&read(p)?))?);
+            }
+            Some(to_set(v))
+        }
+        k => {
+            return Err(CliError::Usage(format!(
+                "found {k} of the 6 normal files in {}: give all of normal_0.npy … normal_5.npy or none",
+                dir.display()
+            )))
+        }
+    };
+    Ok(FacePredictions { z_depth_m: to_set(depth), normals_cam })
+}
+
+fn to_set<T: Clone>(v: Vec<Image<T>>) -> FaceSet<T> {
+    let mut it = v.into_iter();
+    std::array::from_fn(|_| it.next().unwrap_or(Image { width: 0, height: 0, pixels: Vec::new() }))
+}
+
+pub fn refine_command(args: RefineArgs) -> CliResult<()> {
+    match args.backend.as_str() {
+        "cpu" | "auto" => {}
+        "gpu" => {
+            return Err(CliError::Usage("--backend gpu: this build has no GPU solver yet; use --backend cpu".into()))
+        }
+        other => return Err(CliError::Usage(format!("--backend {other}: use cpu, gpu or auto"))),
+    }
+    let rgb = in_file(&args.rgb, rio::decode_panorama(&read(&args.rgb)?))?;
+    let preds = read_faces(&args.faces)?;
+    let f = preds.z_depth_m[0].width;
+    if f * 16 < rgb.width || f > rgb.width {
+        return Err(CliError::Usage(format!(
+            "the faces are {f}×{f} but the panorama is {}×{}: faces must be between width/16 and width pixels (default width/4 = {})",
+            rgb.width,
+            rgb.height,
+            rgb.width / 4
+        )));
+    }
+    let params = args.params();
+    let mut last_level = usize::MAX;
+    let result = refine(&rgb, &preds, args.method, &params, &mut |p| {
+        if p.level != last_level {
+            eprintln!("level {} ({} iterations): loss {:.5}", p.level, p.iterations, p.loss);
+            last_level = p.level;
+        }
+    })
+    .map_err(rpg360::Error::from)?;
+    make_dir(&args.out)?;
+    let lib = |e: rio::IoError| CliError::Lib(e.into());
+    write(&args.out.join("depth.npy"), &rio::write_npy_f32_2d(&result.radial_depth_m).map_err(lib)?)?;
+    write(&args.out.join("depth16.png"), &rio::encode_depth_png16_mm(&result.radial_depth_m).map_err(lib)?)?;
+    write(&args.out.join("normals.npy"), &rio::write_npy_f32_vec3(&result.normals_world).map_err(lib)?)?;
+    write(&args.out.join("confidence.png"), &rio::encode_png_grey(&result.confidence).map_err(lib)?)?;
+    let scales = serde_json::json!({
+        "method": result.method,
+        "backend": result.backend,
+        "aligned": result.scales_aligned,
+        "final": result.scales_final,
+        "invalid_face_pixels": result.invalid_face_pixels,
+    });
+    write(&args.out.join("scales.json"), serde_json::to_string_pretty(&scales).unwrap_or_default().as_bytes())?;
+    let log =
+        serde_json::json!({ "params": params, "prepare_seconds": result.prepare_seconds, "levels": result.levels });
+    write(&args.out.join("loss.json"), serde_json::to_string_pretty(&log).unwrap_or_default().as_bytes())?;
+    if result.invalid_face_pixels > 0 {
+        eprintln!(
+            "note: {} face pixels had no usable depth (NaN, ∞, ≤ 0): masked and filled",
+            result.invalid_face_pixels
+        );
+    }
+    eprintln!(
+        "refined with {:?} on {}: scales {:?} → {:?}; wrote {}",
+        result.method,
+        result.backend,
+        result.scales_aligned,
+        result.scales_final,
+        args.out.display()
+    );
+    Ok(())
+}
