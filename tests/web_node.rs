@@ -1,7 +1,7 @@
 //! wasm-bindgen tests of the exported JS API, run in headless Node (the CPU path).
 #![cfg(target_arch = "wasm32")]
 
-use rpg360::web::{evaluate_depth, merge_face_depths, split_panorama, synth_room, version};
+use rpg360::web::{evaluate_depth, merge_face_depths, refine_faces, split_panorama, synth_room, version};
 use wasm_bindgen::JsValue;
 use wasm_bindgen_test::*;
 
@@ -90,4 +90,35 @@ fn merges_face_depths_of_a_sphere() {
     let mut uneven = faces.clone();
     uneven[2] = js_sys::Float32Array::new_with_length(10);
     assert!(message(merge_face_depths(uneven, 32).unwrap_err()).contains("face 2 holds 10 values"));
+}
+
+#[wasm_bindgen_test]
+fn refines_scaled_faces_single_threaded() {
+    let scene = rpg360::RoomScene::random(3);
+    let grid = rpg360::ErpGrid::new(128, 64).unwrap();
+    let erp = scene.render_erp(grid);
+    let png = rpg360::io::encode_png_rgb(&erp.rgb).unwrap();
+    let faces = scene.render_faces(rpg360::CubeFace::new(32).unwrap());
+    let truth = [1.3f32, 0.7, 1.1, 0.9, 1.4, 0.8];
+    let depth: Vec<js_sys::Float32Array> = (0..6)
+        .map(|c| {
+            let v: Vec<f32> = faces.z_depth_m[c].pixels.iter().map(|z| z * truth[c]).collect();
+            js_sys::Float32Array::from(v.as_slice())
+        })
+        .collect();
+    let seam = refine_faces(&png, depth.clone(), None, "seam").unwrap();
+    let k: Vec<f32> = seam.scales_aligned().iter().zip(&truth).map(|(l, t)| l * t).collect();
+    assert!(k.iter().all(|x| (x / k[0] - 1.0).abs() < 0.02), "{k:?}");
+    let rpg = refine_faces(&png, depth.clone(), None, "rpg360").unwrap();
+    assert_eq!(rpg.width(), 128);
+    assert!(rpg.backend().contains("single-threaded"), "{}", rpg.backend());
+    let d = rpg.depth_m();
+    assert_eq!(d.len(), 128 * 64);
+    assert!(d.iter().all(|x| x.is_finite() && *x > 0.0));
+    let m = evaluate_depth(d, erp.radial_depth_m.pixels.clone(), 128, JsValue::UNDEFINED).unwrap();
+    let abs_rel = js_sys::Reflect::get(&m, &"abs_rel".into()).unwrap().as_f64().unwrap();
+    assert!(abs_rel < 0.05, "{abs_rel}");
+    assert!(message(refine_faces(&png, depth[..4].to_vec(), None, "seam").unwrap_err()).contains("exactly 6 faces"));
+    assert!(message(refine_faces(&png, depth.clone(), None, "best").unwrap_err()).contains("unknown method 'best'"));
+    assert!(message(refine_faces(b"xx", depth, None, "seam").unwrap_err()).contains("cannot decode"));
 }

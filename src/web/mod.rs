@@ -8,6 +8,7 @@ use wasm_bindgen::JsCast;
 use crate::geometry::{faces_from_erp_colour, CubeFace, ErpFaceMap, ErpGrid, FaceSet, Image};
 use crate::io::{decode_panorama, rgb8_bytes};
 use crate::metrics::{evaluate_depth as evaluate, EvalOptions};
+use crate::optim::{refine, FacePredictions, Method, RefineParams};
 use crate::synth::RoomScene;
 
 fn js_err(e: impl std::fmt::Display) -> JsError {
@@ -189,4 +190,132 @@ pub fn evaluate_depth(pred: Vec<f32>, gt: Vec<f32>, width: usize, options: JsVal
     let gt = Image::from_vec("gt", width, height, gt).map_err(js_err)?;
     let m = evaluate(&pred, &gt, &opts).map_err(js_err)?;
     serde_wasm_bindgen::to_value(&m).map_err(js_err)
+}
+
+fn faces_from_js(
+    what: &str,
+    faces: &[js_sys::Float32Array],
+    per_pixel: usize,
+) -> Result<(usize, Vec<Vec<f32>>), JsError> {
+    if faces.len() != 6 {
+        return Err(JsError::new(&format!(
+            "{what} needs exactly 6 faces (+x, −x, +y, −y, +z, −z), got {}",
+            faces.len()
+        )));
+    }
+    let size = ((faces[0].length() as usize / per_pixel) as f64).sqrt().round() as usize;
+    let mut out = Vec::with_capacity(6);
+    for (c, f) in faces.iter().enumerate() {
+        let data = f.to_vec();
+        if data.len() != size * size * per_pixel {
+            return Err(JsError::new(&format!(
+                "{what}: face {c} holds {} values, but every face must hold {size}×{size}×{per_pixel} = {} (the size of face 0)",
+                data.len(),
+                size * size * per_pixel
+            )));
+        }
+        out.push(data);
+    }
+    Ok((size, out))
+}
+
+/// The result of [`refine_faces`].
+#[wasm_bindgen]
+#[derive(Debug)]
+pub struct RefineOutput {
+    width: usize,
+    depth_m: Vec<f32>,
+    normals: Vec<f32>,
+    confidence: Vec<f32>,
+    scales_aligned: Vec<f32>,
+    scales_final: Vec<f32>,
+    backend: String,
+    invalid_face_pixels: usize,
+}
+
+#[wasm_bindgen]
+impl RefineOutput {
+    /// Panorama width (height = width / 2).
+    #[wasm_bindgen(getter)]
+    pub fn width(&self) -> usize {
+        self.width
+    }
+    /// Refined radial depth (metres), row-major.
+    #[wasm_bindgen(js_name = depthM)]
+    pub fn depth_m(&self) -> Vec<f32> {
+        self.depth_m.clone()
+    }
+    /// Refined world normals (x, y, z per pixel).
+    pub fn normals(&self) -> Vec<f32> {
+        self.normals.clone()
+    }
+    /// Confidence m per pixel.
+    pub fn confidence(&self) -> Vec<f32> {
+        self.confidence.clone()
+    }
+    /// λ_c after seam alignment.
+    #[wasm_bindgen(js_name = scalesAligned)]
+    pub fn scales_aligned(&self) -> Vec<f32> {
+        self.scales_aligned.clone()
+    }
+    /// λ_c after the optimisation.
+    #[wasm_bindgen(js_name = scalesFinal)]
+    pub fn scales_final(&self) -> Vec<f32> {
+        self.scales_final.clone()
+    }
+    /// Which backend ran and why.
+    #[wasm_bindgen(getter)]
+    pub fn backend(&self) -> String {
+        self.backend.clone()
+    }
+    /// Face pixels without usable depth (masked).
+    #[wasm_bindgen(getter, js_name = invalidFacePixels)]
+    pub fn invalid_face_pixels(&self) -> usize {
+        self.invalid_face_pixels
+    }
+}
+
+/// Refines six per-face z-depth maps (`Float32Array`s of F·F metres, METHOD.md order) with the
+/// colour panorama (PNG/JPEG bytes). `normals`: optional six `Float32Array`s of F·F·3 (face
+/// camera frame) or `undefined`. `method`: "naive", "seam" or "rpg360". CPU solver.
+#[wasm_bindgen(js_name = refineFaces)]
+pub fn refine_faces(
+    panorama: &[u8],
+    depth_faces: Vec<js_sys::Float32Array>,
+    normal_faces: Option<Vec<js_sys::Float32Array>>,
+    method: &str,
+) -> Result<RefineOutput, JsError> {
+    let method: Method = method.parse().map_err(|e: String| JsError::new(&e))?;
+    let rgb = decode_panorama(panorama).map_err(js_err)?;
+    let (size, depth) = faces_from_js("refineFaces depth", &depth_faces, 1)?;
+    let z_depth_m: FaceSet<f32> =
+        std::array::from_fn(|c| Image { width: size, height: size, pixels: depth[c].clone() });
+    let normals_cam = match normal_faces {
+        None => None,
+        Some(n) => {
+            let (nsize, data) = faces_from_js("refineFaces normals", &n, 3)?;
+            if nsize != size {
+                return Err(JsError::new(&format!(
+                    "refineFaces: normals are {nsize}×{nsize} per face but depth is {size}×{size}"
+                )));
+            }
+            Some(std::array::from_fn(|c| Image {
+                width: size,
+                height: size,
+                pixels: data[c].chunks_exact(3).map(|v| glam::Vec3::new(v[0], v[1], v[2])).collect(),
+            }))
+        }
+    };
+    let preds = FacePredictions { z_depth_m, normals_cam };
+    let r = refine(&rgb, &preds, method, &RefineParams::default(), &mut |_| {}).map_err(js_err)?;
+    Ok(RefineOutput {
+        width: r.radial_depth_m.width,
+        depth_m: r.radial_depth_m.pixels,
+        normals: r.normals_world.pixels.iter().flat_map(|n| n.to_array()).collect(),
+        confidence: r.confidence.pixels,
+        scales_aligned: r.scales_aligned.to_vec(),
+        scales_final: r.scales_final.to_vec(),
+        backend: r.backend,
+        invalid_face_pixels: r.invalid_face_pixels,
+    })
 }
