@@ -62,7 +62,17 @@ impl Graph {
         let n = w * h;
         let r = (window / 2) as i64;
         let k = neighbours;
-        let col = |u: i64| u.rem_euclid(w as i64) as usize;
+        // Offsets stay within one width, so a compare beats rem_euclid (a division) in the hot loop.
+        let col = |u: i64| {
+            let w = w as i64;
+            (if u < 0 {
+                u + w
+            } else if u >= w {
+                u - w
+            } else {
+                u
+            }) as usize
+        };
         let row = |v: i64| v.clamp(0, h as i64 - 1) as usize;
         let patches: Vec<[f32; 9]> = par::map_range(n, |i| {
             let (u, v) = ((i % w) as i64, (i / w) as i64);

@@ -304,6 +304,7 @@ pub async fn refine_with<S: cpu::Solver>(
     if method == Method::Rpg360 {
         prepare::build_graphs(&mut prepared, &scales_aligned, params);
     }
+
     let prepare_seconds = start.elapsed().as_secs_f64();
     let full = &prepared.levels[prepared.levels.len() - 1];
     let (depth, normals, scales_final, levels) = if method == Method::Rpg360 {
