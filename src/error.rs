@@ -22,6 +22,10 @@ pub enum Error {
     /// Refinement (merge, alignment, optimisation).
     #[error(transparent)]
     Solve(#[from] SolveError),
+    /// Loading or running a depth model.
+    #[cfg(feature = "onnx")]
+    #[error(transparent)]
+    Model(#[from] crate::model::ModelError),
 }
 
 /// Result with the crate's [`Error`].

@@ -12,10 +12,15 @@
 #![allow(clippy::needless_range_loop, clippy::too_many_arguments)]
 
 pub mod error;
+pub mod export;
 pub mod geometry;
 pub mod io;
 pub mod metrics;
+#[cfg(feature = "onnx")]
+pub mod model;
 pub mod optim;
+#[cfg(feature = "onnx")]
+pub mod pipeline;
 pub mod synth;
 
 #[cfg(target_arch = "wasm32")]

@@ -31,9 +31,16 @@ pub struct RefineArgs {
     /// Output folder (created if missing).
     #[arg(long)]
     out: PathBuf,
+    #[command(flatten)]
+    pub solver: SolverArgs,
+}
+
+/// The solver's options, shared by `refine` and `run`.
+#[derive(Args, Debug)]
+pub struct SolverArgs {
     /// naive (merge only), seam (robust face alignment) or rpg360 (alignment + graph optimisation).
     #[arg(long, default_value = "rpg360")]
-    method: Method,
+    pub method: Method,
     /// Solver backend: cpu (the GPU backend comes with its own issue; auto picks cpu until then).
     #[arg(long, default_value = "cpu")]
     backend: String,
@@ -94,8 +101,17 @@ pub struct RefineArgs {
     camera_height: Option<f32>,
 }
 
-impl RefineArgs {
-    fn params(&self) -> RefineParams {
+impl SolverArgs {
+    /// Only the CPU solver exists in this build.
+    pub fn check_backend(&self) -> CliResult<()> {
+        match self.backend.as_str() {
+            "cpu" | "auto" => Ok(()),
+            "gpu" => Err(CliError::Usage("--backend gpu: this build has no GPU solver yet; use --backend cpu".into())),
+            other => Err(CliError::Usage(format!("--backend {other}: use cpu, gpu or auto"))),
+        }
+    }
+
+    pub fn params(&self) -> RefineParams {
         let d = RefineParams::default();
         RefineParams {
             min_depth_m: self.min_depth,
@@ -167,13 +183,7 @@ fn to_set<T: Clone>(v: Vec<Image<T>>) -> FaceSet<T> {
 }
 
 pub fn refine_command(args: RefineArgs) -> CliResult<()> {
-    match args.backend.as_str() {
-        "cpu" | "auto" => {}
-        "gpu" => {
-            return Err(CliError::Usage("--backend gpu: this build has no GPU solver yet; use --backend cpu".into()))
-        }
-        other => return Err(CliError::Usage(format!("--backend {other}: use cpu, gpu or auto"))),
-    }
+    args.solver.check_backend()?;
     let rgb = in_file(&args.rgb, rio::decode_panorama(&read(&args.rgb)?))?;
     let preds = read_faces(&args.faces)?;
     let f = preds.z_depth_m[0].width;
@@ -185,32 +195,16 @@ pub fn refine_command(args: RefineArgs) -> CliResult<()> {
             rgb.width / 4
         )));
     }
-    let params = args.params();
+    let params = args.solver.params();
     let mut last_level = usize::MAX;
-    let result = refine(&rgb, &preds, args.method, &params, &mut |p| {
+    let result = refine(&rgb, &preds, args.solver.method, &params, &mut |p| {
         if p.level != last_level {
             eprintln!("level {} ({} iterations): loss {:.5}", p.level, p.iterations, p.loss);
             last_level = p.level;
         }
     })
     .map_err(rpg360::Error::from)?;
-    make_dir(&args.out)?;
-    let lib = |e: rio::IoError| CliError::Lib(e.into());
-    write(&args.out.join("depth.npy"), &rio::write_npy_f32_2d(&result.radial_depth_m).map_err(lib)?)?;
-    write(&args.out.join("depth16.png"), &rio::encode_depth_png16_mm(&result.radial_depth_m).map_err(lib)?)?;
-    write(&args.out.join("normals.npy"), &rio::write_npy_f32_vec3(&result.normals_world).map_err(lib)?)?;
-    write(&args.out.join("confidence.png"), &rio::encode_png_grey(&result.confidence).map_err(lib)?)?;
-    let scales = serde_json::json!({
-        "method": result.method,
-        "backend": result.backend,
-        "aligned": result.scales_aligned,
-        "final": result.scales_final,
-        "invalid_face_pixels": result.invalid_face_pixels,
-    });
-    write(&args.out.join("scales.json"), serde_json::to_string_pretty(&scales).unwrap_or_default().as_bytes())?;
-    let log =
-        serde_json::json!({ "params": params, "prepare_seconds": result.prepare_seconds, "levels": result.levels });
-    write(&args.out.join("loss.json"), serde_json::to_string_pretty(&log).unwrap_or_default().as_bytes())?;
+    write_refine_outputs(&args.out, &result, &rgb, &params)?;
     if result.invalid_face_pixels > 0 {
         eprintln!(
             "note: {} face pixels had no usable depth (NaN, ∞, ≤ 0): masked and filled",
@@ -225,5 +219,39 @@ pub fn refine_command(args: RefineArgs) -> CliResult<()> {
         result.scales_final,
         args.out.display()
     );
+    Ok(())
+}
+
+/// Writes everything `refine` (and `run`) produce into `out`.
+pub fn write_refine_outputs(
+    out: &Path,
+    result: &rpg360::optim::RefineResult,
+    rgb: &Image<[f32; 3]>,
+    params: &RefineParams,
+) -> CliResult<()> {
+    make_dir(out)?;
+    let lib = |e: rio::IoError| CliError::Lib(e.into());
+    write(&out.join("depth.npy"), &rio::write_npy_f32_2d(&result.radial_depth_m).map_err(lib)?)?;
+    write(&out.join("depth16.png"), &rio::encode_depth_png16_mm(&result.radial_depth_m).map_err(lib)?)?;
+    write(&out.join("depth.exr"), &rpg360::export::depth_exr(&result.radial_depth_m).map_err(lib)?)?;
+    write(&out.join("normals.npy"), &rio::write_npy_f32_vec3(&result.normals_world).map_err(lib)?)?;
+    write(&out.join("normals.png"), &rpg360::export::normals_png(&result.normals_world).map_err(lib)?)?;
+    write(&out.join("confidence.png"), &rio::encode_png_grey(&result.confidence).map_err(lib)?)?;
+    let ply = rpg360::export::point_cloud_ply(&result.radial_depth_m, rgb, Some(&result.normals_world)).map_err(lib)?;
+    write(&out.join("points.ply"), &ply)?;
+    let png = rio::encode_png_rgb(rgb).map_err(lib)?;
+    let glb = rpg360::export::scene_glb(&result.radial_depth_m, &png, &Default::default()).map_err(lib)?;
+    write(&out.join("scene.glb"), &glb)?;
+    let scales = serde_json::json!({
+        "method": result.method,
+        "backend": result.backend,
+        "aligned": result.scales_aligned,
+        "final": result.scales_final,
+        "invalid_face_pixels": result.invalid_face_pixels,
+    });
+    write(&out.join("scales.json"), serde_json::to_string_pretty(&scales).unwrap_or_default().as_bytes())?;
+    let log =
+        serde_json::json!({ "params": params, "prepare_seconds": result.prepare_seconds, "levels": result.levels });
+    write(&out.join("loss.json"), serde_json::to_string_pretty(&log).unwrap_or_default().as_bytes())?;
     Ok(())
 }

@@ -1,0 +1,216 @@
+//! Exports shared by the CLI and the web page: depth (uint16 PNG mm, float EXR), normals PNG,
+//! the point cloud as binary PLY with colour, and a GLB mesh (the depth-displaced sphere with the
+//! panorama as its texture).
+//!
+//! Every 3D export is in a right-handed y-up frame (glTF / three.js / Blender's glTF importer:
+//! x right, y up, the camera looking down −z): `point_in_export = (x, y, −z)` of the method's
+//! world frame (METHOD.md §1). So the panorama's centre lies along −z and what is on the right
+//! of the panorama is at +x.
+
+use std::io::Cursor;
+
+use glam::Vec3;
+
+use crate::geometry::{ErpGrid, Image};
+use crate::io::IoError;
+
+/// The method's world frame → the export frame (right-handed, y up, forward −z).
+#[inline]
+pub fn point_in_export(p_world: Vec3) -> Vec3 {
+    Vec3::new(p_world.x, p_world.y, -p_world.z)
+}
+
+fn valid(d: f32) -> bool {
+    d.is_finite() && d > 0.0
+}
+
+/// Depth (metres) as a float EXR; the depth is in channel 0 (R), and copied to G and B so that
+/// viewers show it as grey. Invalid depth is 0.
+pub fn depth_exr(depth_m: &Image<f32>) -> Result<Vec<u8>, IoError> {
+    let data: Vec<f32> = depth_m.pixels.iter().flat_map(|&d| if valid(d) { [d; 3] } else { [0.0; 3] }).collect();
+    let img = image::Rgb32FImage::from_raw(depth_m.width as u32, depth_m.height as u32, data)
+        .ok_or(IoError::Encode { what: "EXR", reason: "buffer size".into() })?;
+    let mut out = Cursor::new(Vec::new());
+    image::DynamicImage::ImageRgb32F(img)
+        .write_to(&mut out, image::ImageFormat::OpenExr)
+        .map_err(|e| IoError::Encode { what: "EXR", reason: e.to_string() })?;
+    Ok(out.into_inner())
+}
+
+/// Normals as an 8-bit PNG, (n + 1)/2 per channel, in the export frame.
+pub fn normals_png(normals_world: &Image<Vec3>) -> Result<Vec<u8>, IoError> {
+    let img = normals_world.map(|n| {
+        let e = point_in_export(*n);
+        [(e.x + 1.0) * 0.5, (e.y + 1.0) * 0.5, (e.z + 1.0) * 0.5]
+    });
+    crate::io::encode_png_rgb(&img)
+}
+
+/// The point cloud as binary little-endian PLY: x y z (metres, export frame), nx ny nz, red
+/// green blue. Pixels with invalid depth are left out.
+pub fn point_cloud_ply(
+    depth_m: &Image<f32>,
+    rgb: &Image<[f32; 3]>,
+    normals_world: Option<&Image<Vec3>>,
+) -> Result<Vec<u8>, IoError> {
+    let grid = ErpGrid::new(depth_m.width, depth_m.height)?;
+    if rgb.width != depth_m.width || rgb.height != depth_m.height {
+        return Err(IoError::Encode {
+            what: "PLY",
+            reason: format!("colour is {}×{} but depth is {}×{}", rgb.width, rgb.height, depth_m.width, depth_m.height),
+        });
+    }
+    let count = depth_m.pixels.iter().filter(|d| valid(**d)).count();
+    let mut out = format!(
+        "ply\nformat binary_little_endian 1.0\ncomment rpg360 point cloud: metres, right-handed y-up, panorama centre along -z\nelement vertex {count}\nproperty float x\nproperty float y\nproperty float z\nproperty float nx\nproperty float ny\nproperty float nz\nproperty uchar red\nproperty uchar green\nproperty uchar blue\nend_header\n"
+    )
+    .into_bytes();
+    out.reserve(count * 27);
+    for v in 0..grid.height() {
+        for u in 0..grid.width() {
+            let k = v * grid.width() + u;
+            let d = depth_m.pixels[k];
+            if !valid(d) {
+                continue;
+            }
+            let s = grid.dir_from_pixel(u, v);
+            let p = point_in_export(s * d);
+            let n = point_in_export(normals_world.map(|n| n.pixels[k]).unwrap_or(-s));
+            for x in [p.x, p.y, p.z, n.x, n.y, n.z] {
+                out.extend_from_slice(&x.to_le_bytes());
+            }
+            out.extend(rgb.pixels[k].map(|c| (c.clamp(0.0, 1.0) * 255.0 + 0.5) as u8));
+        }
+    }
+    Ok(out)
+}
+
+/// Options of [`scene_glb`].
+#[derive(Clone, Copy, Debug)]
+pub struct MeshOptions {
+    /// At most this many vertex columns (the panorama is subsampled above it).
+    pub max_columns: usize,
+    /// A triangle is dropped when its largest depth exceeds its smallest by this ratio (a depth
+    /// discontinuity, not a surface).
+    pub max_depth_ratio: f32,
+}
+
+impl Default for MeshOptions {
+    fn default() -> Self {
+        Self { max_columns: 1024, max_depth_ratio: 1.15 }
+    }
+}
+
+fn pad4(v: &mut Vec<u8>, byte: u8) {
+    while v.len() % 4 != 0 {
+        v.push(byte);
+    }
+}
+
+/// A GLB: the depth-displaced sphere (one vertex per sampled pixel, columns closed across the
+/// u seam), the panorama as its unlit texture, triangles across depth discontinuities dropped.
+pub fn scene_glb(depth_m: &Image<f32>, panorama_png: &[u8], opts: &MeshOptions) -> Result<Vec<u8>, IoError> {
+    let grid = ErpGrid::new(depth_m.width, depth_m.height)?;
+    let step = grid.width().div_ceil(opts.max_columns.max(8));
+    let cols = grid.width() / step;
+    let rows = grid.height() / step;
+    let (w, h) = (grid.width(), grid.height());
+    // Vertex (r, c) for c in 0..=cols: column `cols` repeats column 0 with u = 1 (texture seam).
+    let mut positions: Vec<f32> = Vec::with_capacity((cols + 1) * rows * 3);
+    let mut uvs: Vec<f32> = Vec::with_capacity((cols + 1) * rows * 2);
+    let mut depth_at = Vec::with_capacity((cols + 1) * rows);
+    let (mut min, mut max) = (Vec3::splat(f32::INFINITY), Vec3::splat(f32::NEG_INFINITY));
+    for r in 0..rows {
+        for c in 0..=cols {
+            let (u, v) = ((c % cols) * step + step / 2, r * step + step / 2);
+            let (u, v) = (u.min(w - 1), v.min(h - 1));
+            let d = *depth_m.at(u, v);
+            let x = if c == cols { w as f64 } else { u as f64 + 0.5 };
+            let s = crate::geometry::dir_from_erp_xy(x, v as f64 + 0.5, w, h);
+            let p = point_in_export(s * if valid(d) { d } else { 0.0 });
+            min = min.min(p);
+            max = max.max(p);
+            positions.extend([p.x, p.y, p.z]);
+            uvs.extend([(x / w as f64) as f32, ((v as f64 + 0.5) / h as f64) as f32]);
+            depth_at.push(d);
+        }
+    }
+    let idx = |r: usize, c: usize| (r * (cols + 1) + c) as u32;
+    let mut indices: Vec<u32> = Vec::new();
+    let keep = |a: u32, b: u32, c: u32| {
+        let ds = [depth_at[a as usize], depth_at[b as usize], depth_at[c as usize]];
+        if !ds.iter().all(|d| valid(*d)) {
+            return false;
+        }
+        let lo = ds.iter().copied().fold(f32::INFINITY, f32::min);
+        let hi = ds.iter().copied().fold(0.0, f32::max);
+        hi <= lo * opts.max_depth_ratio
+    };
+    for r in 0..rows.saturating_sub(1) {
+        for c in 0..cols {
+            let (a, b, cc, d) = (idx(r, c), idx(r, c + 1), idx(r + 1, c), idx(r + 1, c + 1));
+            // Counter-clockwise seen from the camera (inside the sphere) in the export frame.
+            if keep(a, cc, b) {
+                indices.extend([a, cc, b]);
+            }
+            if keep(b, cc, d) {
+                indices.extend([b, cc, d]);
+            }
+        }
+    }
+    let mut bin: Vec<u8> = Vec::new();
+    let pos_off = bin.len();
+    positions.iter().for_each(|x| bin.extend_from_slice(&x.to_le_bytes()));
+    let uv_off = bin.len();
+    uvs.iter().for_each(|x| bin.extend_from_slice(&x.to_le_bytes()));
+    let idx_off = bin.len();
+    indices.iter().for_each(|x| bin.extend_from_slice(&x.to_le_bytes()));
+    let img_off = bin.len();
+    bin.extend_from_slice(panorama_png);
+    let img_len = panorama_png.len();
+    pad4(&mut bin, 0);
+    let n_vert = positions.len() / 3;
+    let json = serde_json::json!({
+        "asset": { "version": "2.0", "generator": concat!("rpg360 ", env!("CARGO_PKG_VERSION")) },
+        "extensionsUsed": ["KHR_materials_unlit"],
+        "scene": 0,
+        "scenes": [{ "nodes": [0] }],
+        "nodes": [{ "mesh": 0, "name": "rpg360 panorama" }],
+        "meshes": [{ "primitives": [{ "attributes": { "POSITION": 0, "TEXCOORD_0": 1 }, "indices": 2, "material": 0, "mode": 4 }] }],
+        "materials": [{
+            "pbrMetallicRoughness": { "baseColorTexture": { "index": 0 }, "metallicFactor": 0.0, "roughnessFactor": 1.0 },
+            "doubleSided": true,
+            "extensions": { "KHR_materials_unlit": {} }
+        }],
+        "textures": [{ "source": 0, "sampler": 0 }],
+        "samplers": [{ "magFilter": 9729, "minFilter": 9729, "wrapS": 10497, "wrapT": 33071 }],
+        "images": [{ "bufferView": 3, "mimeType": "image/png" }],
+        "accessors": [
+            { "bufferView": 0, "componentType": 5126, "count": n_vert, "type": "VEC3", "min": min.to_array(), "max": max.to_array() },
+            { "bufferView": 1, "componentType": 5126, "count": n_vert, "type": "VEC2" },
+            { "bufferView": 2, "componentType": 5125, "count": indices.len(), "type": "SCALAR" }
+        ],
+        "bufferViews": [
+            { "buffer": 0, "byteOffset": pos_off, "byteLength": uv_off - pos_off, "target": 34962 },
+            { "buffer": 0, "byteOffset": uv_off, "byteLength": idx_off - uv_off, "target": 34962 },
+            { "buffer": 0, "byteOffset": idx_off, "byteLength": img_off - idx_off, "target": 34963 },
+            { "buffer": 0, "byteOffset": img_off, "byteLength": img_len }
+        ],
+        "buffers": [{ "byteLength": bin.len() }]
+    });
+    let mut json_bytes =
+        serde_json::to_vec(&json).map_err(|e| IoError::Encode { what: "GLB", reason: e.to_string() })?;
+    pad4(&mut json_bytes, b' ');
+    let total = 12 + 8 + json_bytes.len() + 8 + bin.len();
+    let mut out = Vec::with_capacity(total);
+    out.extend_from_slice(&0x4654_6C67u32.to_le_bytes()); // "glTF"
+    out.extend_from_slice(&2u32.to_le_bytes());
+    out.extend_from_slice(&(total as u32).to_le_bytes());
+    out.extend_from_slice(&(json_bytes.len() as u32).to_le_bytes());
+    out.extend_from_slice(&0x4E4F_534Au32.to_le_bytes()); // "JSON"
+    out.extend_from_slice(&json_bytes);
+    out.extend_from_slice(&(bin.len() as u32).to_le_bytes());
+    out.extend_from_slice(&0x004E_4942u32.to_le_bytes()); // "BIN\0"
+    out.extend_from_slice(&bin);
+    Ok(out)
+}

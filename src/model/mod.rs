@@ -1,0 +1,338 @@
+//! Depth models: load a user-supplied ONNX file with tract (pure Rust, on the user's machine),
+//! identify it against `models-manifest.json`, and run it on one cube face.
+//!
+//! tract's errors are wrapped once, here, into [`ModelError`] with the model's name.
+//! Legacy ONNX: `Upsample` (deprecated since opset 10, which tract does not implement) is
+//! rewritten to an equivalent nearest `Resize` on load, and baked input shapes are overridden
+//! with the size the face needs.
+
+pub mod manifest;
+mod onnx_fix;
+
+use sha2::{Digest, Sha256};
+use tract_onnx::prelude::*;
+
+use crate::geometry::Image;
+pub use manifest::{Manifest, ModelEntry, OutputMeaning};
+pub use onnx_fix::rewrite_legacy_ops;
+
+/// Errors of loading or running a depth model.
+#[derive(Debug, thiserror::Error)]
+pub enum ModelError {
+    /// The bytes are not an ONNX model.
+    #[error("the model file is not a valid ONNX model ({0}); rpg360 needs a .onnx file")]
+    NotOnnx(String),
+    /// A model the manifest does not know, without the facts needed to run it.
+    #[error("unknown model (sha256 {sha256}): it is not in models-manifest.json, so rpg360 needs {}", missing.join(", "))]
+    Unknown { sha256: String, missing: Vec<&'static str> },
+    /// The model cannot be used for depth.
+    #[error("model '{model}': {why}")]
+    Unsupported { model: String, why: String },
+    /// tract could not load or run it.
+    #[error("model '{model}': {stage} failed: {detail}")]
+    Tract { model: String, stage: &'static str, detail: String },
+    /// The output is not a depth map.
+    #[error("model '{model}' gave an output of shape {shape:?}, which is not a depth map (expected 1×1×H×W, 1×H×W or H×W); is it a depth model?")]
+    BadOutput { model: String, shape: Vec<usize> },
+    /// The output has no usable value.
+    #[error("model '{model}' produced {bad} unusable values (NaN, infinite or ≤ 0) out of {total}: its output cannot be depth")]
+    BadValues { model: String, bad: usize, total: usize },
+    /// A parameter out of range.
+    #[error("model input size {0} is not usable")]
+    BadInputSize(usize),
+}
+
+/// Everything needed to run a model (from its manifest entry, or given by the caller).
+#[derive(Clone, Debug, PartialEq)]
+pub struct ModelSpec {
+    /// Display name.
+    pub name: String,
+    /// Input (H, W) is derived from the face size by this policy.
+    pub multiple_of: Option<usize>,
+    /// A fixed input (H, W).
+    pub fixed_size: Option<[usize; 2]>,
+    /// Multiplier on 0..255 values.
+    pub scale: f32,
+    /// Mean per channel (after scale).
+    pub mean: [f32; 3],
+    /// Std per channel.
+    pub std: [f32; 3],
+    /// BGR instead of RGB.
+    pub bgr: bool,
+    /// What output 0 means.
+    pub meaning: OutputMeaning,
+    /// Index of a normals output, if any.
+    pub normals_output: Option<usize>,
+    /// Focal/width of the training camera, for metric rescaling.
+    pub canonical_focal_over_width: Option<f32>,
+}
+
+impl ModelSpec {
+    /// The spec of a manifest entry.
+    pub fn from_entry(e: &ModelEntry) -> Self {
+        let depth_out = e.outputs.iter().position(|o| o.meaning != OutputMeaning::Normals).unwrap_or(0);
+        Self {
+            name: e.name.clone(),
+            multiple_of: e.input.size.multiple_of,
+            fixed_size: e.input.size.fixed,
+            scale: e.input.scale,
+            mean: e.input.mean,
+            std: e.input.std,
+            bgr: e.input.colour.eq_ignore_ascii_case("BGR"),
+            meaning: e.outputs.get(depth_out).map(|o| o.meaning).unwrap_or(OutputMeaning::MetricDepth),
+            normals_output: e.outputs.iter().position(|o| o.meaning == OutputMeaning::Normals),
+            canonical_focal_over_width: e.camera.canonical_focal_over_width,
+        }
+    }
+
+    /// The model input (H, W) for a face of `face_size` pixels.
+    pub fn input_size(&self, face_size: usize) -> [usize; 2] {
+        if let Some(f) = self.fixed_size {
+            return f;
+        }
+        let m = self.multiple_of.unwrap_or(1).max(1);
+        let s = (((face_size as f64 / m as f64).round() as usize).max(1)) * m;
+        [s, s]
+    }
+}
+
+/// Facts a caller gives for a model that the manifest does not know.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct ModelFacts {
+    /// Input size policy: multiple of N.
+    pub multiple_of: Option<usize>,
+    /// Or a fixed (H, W).
+    pub fixed_size: Option<[usize; 2]>,
+    /// Normalisation: scale, mean, std.
+    pub normalisation: Option<(f32, [f32; 3], [f32; 3])>,
+    /// Output meaning.
+    pub meaning: Option<OutputMeaning>,
+}
+
+/// sha256 of bytes, lowercase hex.
+pub fn sha256_hex(bytes: &[u8]) -> String {
+    Sha256::digest(bytes).iter().map(|b| format!("{b:02x}")).collect()
+}
+
+/// Resolves the spec of a model file: by sha256 in the manifest, or from the caller's facts.
+pub fn resolve_spec(bytes: &[u8], manifest: &Manifest, facts: &ModelFacts) -> Result<(ModelSpec, String), ModelError> {
+    let sha = sha256_hex(bytes);
+    if let Some(e) = manifest.by_sha256(&sha) {
+        let mut spec = ModelSpec::from_entry(e);
+        if let Some(m) = facts.meaning {
+            spec.meaning = m;
+        }
+        return Ok((spec, sha));
+    }
+    let mut missing = Vec::new();
+    if facts.multiple_of.is_none() && facts.fixed_size.is_none() {
+        missing.push("the input size (a fixed HxW, or 'multiple of N')");
+    }
+    if facts.normalisation.is_none() {
+        missing.push("the input normalisation (scale, mean, std)");
+    }
+    if facts.meaning.is_none() {
+        missing.push("what the output means (metric_depth, relative_depth, disparity)");
+    }
+    if !missing.is_empty() {
+        return Err(ModelError::Unknown { sha256: sha, missing });
+    }
+    let (scale, mean, std) = facts.normalisation.unwrap_or((1.0 / 255.0, [0.0; 3], [1.0; 3]));
+    Ok((
+        ModelSpec {
+            name: format!("user model {}", &sha[..12]),
+            multiple_of: facts.multiple_of,
+            fixed_size: facts.fixed_size,
+            scale,
+            mean,
+            std,
+            bgr: false,
+            meaning: facts.meaning.unwrap_or(OutputMeaning::MetricDepth),
+            normals_output: None,
+            canonical_focal_over_width: None,
+        },
+        sha,
+    ))
+}
+
+type Plan = std::sync::Arc<TypedSimplePlan>;
+
+/// A loaded model, compiled for one input size.
+pub struct DepthModel {
+    spec: ModelSpec,
+    plan: Plan,
+    input_hw: [usize; 2],
+    sha256: String,
+}
+
+impl std::fmt::Debug for DepthModel {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("DepthModel").field("spec", &self.spec).field("input_hw", &self.input_hw).finish()
+    }
+}
+
+/// One face's prediction.
+#[derive(Clone, Debug)]
+pub struct FaceDepth {
+    /// z-depth at face resolution (metres for metric models; relative units otherwise).
+    pub z_depth: Image<f32>,
+    /// Normals in the face camera frame, when the model gives them.
+    pub normals_cam: Option<Image<glam::Vec3>>,
+}
+
+fn tract_err<'a>(model: &'a str, stage: &'static str) -> impl Fn(TractError) -> ModelError + 'a {
+    move |e| ModelError::Tract { model: model.to_string(), stage, detail: format!("{e:#}").chars().take(400).collect() }
+}
+
+impl DepthModel {
+    /// Loads a model from bytes and compiles it for faces of `face_size` pixels.
+    pub fn load(bytes: &[u8], spec: ModelSpec, sha256: String, face_size: usize) -> Result<Self, ModelError> {
+        if spec.meaning == OutputMeaning::Disparity {
+            return Err(ModelError::Unsupported {
+                model: spec.name.clone(),
+                why: "its output is disparity (inverse depth up to an affine map), which needs an affine fit that rpg360 does not do yet; it is never treated as depth".into(),
+            });
+        }
+        if spec.meaning == OutputMeaning::Normals {
+            return Err(ModelError::Unsupported {
+                model: spec.name.clone(),
+                why: "its first output is normals, not depth".into(),
+            });
+        }
+        let onnx = tract_onnx::onnx();
+        let mut proto = onnx.proto_model_for_read(&mut &bytes[..]).map_err(|e| ModelError::NotOnnx(format!("{e}")))?;
+        if proto.graph.is_none() {
+            return Err(ModelError::NotOnnx("it has no graph".into()));
+        }
+        rewrite_legacy_ops(&mut proto);
+        let name = spec.name.clone();
+        let mut model = onnx.model_for_proto_model(&proto).map_err(tract_err(&name, "parsing the ONNX graph"))?;
+        let [h, w] = spec.input_size(face_size);
+        if h == 0 || w == 0 || h > 4096 || w > 4096 {
+            return Err(ModelError::BadInputSize(h.max(w)));
+        }
+        model = model
+            .with_input_fact(0, f32::fact([1, 3, h, w]).into())
+            .map_err(tract_err(&name, "setting the input shape"))?;
+        // Baked output shapes (e.g. 224×224) would contradict the new input size.
+        let outputs = model.output_outlets().map_err(tract_err(&name, "reading the outputs"))?.len();
+        for o in 0..outputs {
+            model = model
+                .with_output_fact(o, InferenceFact::default())
+                .map_err(tract_err(&name, "resetting output shapes"))?;
+        }
+        let plan = model
+            .into_optimized()
+            .map_err(tract_err(&name, "optimising the graph (unsupported operator or shape?)"))?
+            .into_runnable()
+            .map_err(tract_err(&name, "preparing the graph"))?;
+        Ok(Self { spec, plan, input_hw: [h, w], sha256 })
+    }
+
+    /// The spec in use.
+    pub fn spec(&self) -> &ModelSpec {
+        &self.spec
+    }
+
+    /// The model input (H, W).
+    pub fn input_size(&self) -> [usize; 2] {
+        self.input_hw
+    }
+
+    /// The file's sha256.
+    pub fn sha256(&self) -> &str {
+        &self.sha256
+    }
+
+    /// Runs the model on one colour face and returns its z-depth at face resolution.
+    pub fn predict_face(&self, face_rgb: &Image<[f32; 3]>) -> Result<FaceDepth, ModelError> {
+        let [h, w] = self.input_hw;
+        let s = &self.spec;
+        let resized = resize_bilinear(face_rgb, w, h);
+        let mut data = vec![0f32; 3 * h * w];
+        for (k, px) in resized.pixels.iter().enumerate() {
+            for c in 0..3 {
+                let src = if s.bgr { 2 - c } else { c };
+                data[c * h * w + k] = (px[src] * 255.0 * s.scale - s.mean[c]) / s.std[c];
+            }
+        }
+        let input = tract_ndarray::Array4::from_shape_vec((1, 3, h, w), data).map_err(|e| ModelError::Tract {
+            model: s.name.clone(),
+            stage: "building the input",
+            detail: e.to_string(),
+        })?;
+        let outputs =
+            self.plan.run(tvec!(Tensor::from(input).into())).map_err(tract_err(&s.name, "running the model"))?;
+        let depth_t = outputs.first().ok_or(ModelError::BadOutput { model: s.name.clone(), shape: vec![] })?;
+        let (oh, ow, values) = depth_map(&s.name, depth_t)?;
+        let total = values.len();
+        let bad = values.iter().filter(|v| !(v.is_finite() && **v > 0.0)).count();
+        if bad * 2 > total {
+            return Err(ModelError::BadValues { model: s.name.clone(), bad, total });
+        }
+        let f = face_rgb.width;
+        let mut z = resize_scalar(&Image { width: ow, height: oh, pixels: values }, f, f);
+        if let (OutputMeaning::MetricDepth, Some(canonical)) = (s.meaning, s.canonical_focal_over_width) {
+            // A face's focal length is half its width; the model assumed `canonical` × width.
+            let k = 0.5 / canonical;
+            z.pixels.iter_mut().for_each(|d| *d *= k);
+        }
+        let normals_cam = match s.normals_output.and_then(|i| outputs.get(i)) {
+            Some(t) => Some(normals_map(&s.name, t, f)?),
+            None => None,
+        };
+        Ok(FaceDepth { z_depth: z, normals_cam })
+    }
+}
+
+fn depth_map(model: &str, t: &TValue) -> Result<(usize, usize, Vec<f32>), ModelError> {
+    let shape = t.shape().to_vec();
+    let bad = || ModelError::BadOutput { model: model.to_string(), shape: shape.clone() };
+    let (h, w) = match shape.as_slice() {
+        [1, 1, h, w] | [1, h, w] | [h, w] if *h > 1 && *w > 1 => (*h, *w),
+        _ => return Err(bad()),
+    };
+    let t = t.cast_to::<f32>().map_err(|_| bad())?;
+    let v: Vec<f32> = t.to_plain_array_view::<f32>().map_err(|_| bad())?.iter().copied().collect();
+    Ok((h, w, v))
+}
+
+fn normals_map(model: &str, t: &TValue, f: usize) -> Result<Image<glam::Vec3>, ModelError> {
+    let shape = t.shape().to_vec();
+    let bad = || ModelError::BadOutput { model: model.to_string(), shape: shape.clone() };
+    let (h, w) = match shape.as_slice() {
+        [1, 3, h, w] => (*h, *w),
+        _ => return Err(bad()),
+    };
+    let t = t.cast_to::<f32>().map_err(|_| bad())?;
+    let v: Vec<f32> = t.to_plain_array_view::<f32>().map_err(|_| bad())?.iter().copied().collect();
+    let plane = |c: usize| Image { width: w, height: h, pixels: v[c * h * w..(c + 1) * h * w].to_vec() };
+    let [x, y, z] = [0, 1, 2].map(|c| resize_scalar(&plane(c), f, f));
+    Ok(Image::from_fn(f, f, |i, j| glam::Vec3::new(*x.at(i, j), *y.at(i, j), *z.at(i, j)).normalize_or_zero()))
+}
+
+/// Bilinear resize (pixel centres aligned, edges clamped).
+pub fn resize_scalar(img: &Image<f32>, width: usize, height: usize) -> Image<f32> {
+    if img.width == width && img.height == height {
+        return img.clone();
+    }
+    let (sx, sy) = (img.width as f32 / width as f32, img.height as f32 / height as f32);
+    Image::from_fn(width, height, |u, v| {
+        let x = ((u as f32 + 0.5) * sx - 0.5).clamp(0.0, (img.width - 1) as f32);
+        let y = ((v as f32 + 0.5) * sy - 0.5).clamp(0.0, (img.height - 1) as f32);
+        let (x0, y0) = (x.floor() as usize, y.floor() as usize);
+        let (x1, y1) = ((x0 + 1).min(img.width - 1), (y0 + 1).min(img.height - 1));
+        let (fx, fy) = (x - x0 as f32, y - y0 as f32);
+        let top = img.at(x0, y0) * (1.0 - fx) + img.at(x1, y0) * fx;
+        let bottom = img.at(x0, y1) * (1.0 - fx) + img.at(x1, y1) * fx;
+        top * (1.0 - fy) + bottom * fy
+    })
+}
+
+fn resize_bilinear(img: &Image<[f32; 3]>, width: usize, height: usize) -> Image<[f32; 3]> {
+    if img.width == width && img.height == height {
+        return img.clone();
+    }
+    let planes: Vec<Image<f32>> = (0..3).map(|c| resize_scalar(&img.map(|p| p[c]), width, height)).collect();
+    Image::from_fn(width, height, |u, v| [*planes[0].at(u, v), *planes[1].at(u, v), *planes[2].at(u, v)])
+}
