@@ -9,6 +9,8 @@ log() { printf '[setup] %s\n' "$*" >&2; }
 
 need_apt=()
 command -v node >/dev/null 2>&1 || need_apt+=(nodejs)
+command -v npm >/dev/null 2>&1 || need_apt+=(npm)
+command -v tar >/dev/null 2>&1 || need_apt+=(tar)
 command -v cc >/dev/null 2>&1 || need_apt+=(build-essential)
 if [ ${#need_apt[@]} -gt 0 ]; then
   log "apt-get install ${need_apt[*]}"

@@ -17,6 +17,9 @@ cargo clippy --locked --all-targets -- -D warnings
 step "clippy (wasm32-unknown-unknown)"
 cargo clippy --locked --all-targets --target wasm32-unknown-unknown -- -D warnings
 
+step "fetch and verify the default model (rpg360 setup)"
+cargo run --locked --quiet -- setup
+
 step "native tests"
 cargo test --locked
 

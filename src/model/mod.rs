@@ -124,6 +124,12 @@ pub fn resolve_spec(bytes: &[u8], manifest: &Manifest, facts: &ModelFacts) -> Re
         }
         return Ok((spec, sha));
     }
+    // Not in the manifest: say first whether it is an ONNX model at all.
+    match tract_onnx::onnx().proto_model_for_read(&mut &bytes[..]) {
+        Ok(proto) if proto.graph.is_some() => {}
+        Ok(_) => return Err(ModelError::NotOnnx("it has no graph".into())),
+        Err(e) => return Err(ModelError::NotOnnx(format!("{e}"))),
+    }
     let mut missing = Vec::new();
     if facts.multiple_of.is_none() && facts.fixed_size.is_none() {
         missing.push("the input size (a fixed HxW, or 'multiple of N')");

@@ -1,0 +1,99 @@
+//! Exports re-read with independent parsers (ply-rs, gltf, image's EXR decoder), and the
+//! handedness contract: what is on the right of the panorama is on the right in the export.
+#![cfg(not(target_arch = "wasm32"))]
+
+use glam::Vec3;
+use rpg360::export::{depth_exr, normals_png, point_cloud_ply, scene_glb, MeshOptions};
+use rpg360::geometry::{ErpGrid, Image};
+
+/// A 3 m sphere with a 1 m object in the middle rows around u = 3W/4 (the panorama's right).
+fn scene() -> (Image<f32>, Image<[f32; 3]>) {
+    let (w, h) = (128, 64);
+    let depth = Image::from_fn(w, h, |u, v| if (88..104).contains(&u) && (24..40).contains(&v) { 1.0 } else { 3.0 });
+    let rgb = Image::from_fn(w, h, |u, _| if u < w / 2 { [1.0, 0.0, 0.0] } else { [0.0, 0.0, 1.0] });
+    (depth, rgb)
+}
+
+#[test]
+fn ply_is_right_handed_y_up_with_the_right_side_on_the_right() {
+    let (depth, rgb) = scene();
+    let grid = ErpGrid::new(128, 64).unwrap();
+    let normals = Image::from_fn(128, 64, |u, v| -grid.dir_from_pixel(u, v));
+    let bytes = point_cloud_ply(&depth, &rgb, Some(&normals)).unwrap();
+    let parser = ply_rs::parser::Parser::<ply_rs::ply::DefaultElement>::new();
+    let ply = parser.read_ply(&mut &bytes[..]).unwrap();
+    let verts = &ply.payload["vertex"];
+    assert_eq!(verts.len(), 128 * 64);
+    let f = |e: &ply_rs::ply::DefaultElement, k: &str| match e[k] {
+        ply_rs::ply::Property::Float(x) => x,
+        _ => panic!("{k} is not a float"),
+    };
+    let mut near = 0;
+    for e in verts {
+        let p = Vec3::new(f(e, "x"), f(e, "y"), f(e, "z"));
+        if (p.length() - 1.0).abs() < 1e-3 {
+            near += 1;
+            assert!(p.x > 0.5, "the object right of the panorama centre must be at +x: {p}");
+        }
+    }
+    assert_eq!(near, 16 * 16);
+    // The panorama centre (θ = 0, the method's +z) is straight ahead: −z in a right-handed y-up frame.
+    let centre = &verts[32 * 128 + 64];
+    assert!(f(centre, "z") < -2.9 && f(centre, "x").abs() < 0.1, "centre at z = {}", f(centre, "z"));
+    // Row 0 is up: +y.
+    assert!(f(&verts[0], "y") > 2.9);
+    // Colour: left half red, right half blue.
+    match (&verts[32 * 128 + 10]["red"], &verts[32 * 128 + 100]["blue"]) {
+        (ply_rs::ply::Property::UChar(r), ply_rs::ply::Property::UChar(b)) => assert_eq!((*r, *b), (255, 255)),
+        other => panic!("colour properties: {other:?}"),
+    }
+}
+
+#[test]
+fn glb_parses_drops_discontinuities_and_keeps_the_right_side() {
+    let (depth, rgb) = scene();
+    let png = rpg360::io::encode_png_rgb(&rgb).unwrap();
+    let bytes = scene_glb(&depth, &png, &MeshOptions::default()).unwrap();
+    let (doc, buffers, images) = gltf::import_slice(&bytes).unwrap();
+    assert_eq!(images.len(), 1);
+    assert_eq!((images[0].width, images[0].height), (128, 64));
+    let mesh = doc.meshes().next().unwrap();
+    let prim = mesh.primitives().next().unwrap();
+    let reader = prim.reader(|b| Some(&buffers[b.index()]));
+    let positions: Vec<[f32; 3]> = reader.read_positions().unwrap().collect();
+    let uvs: Vec<[f32; 2]> = reader.read_tex_coords(0).unwrap().into_f32().collect();
+    let indices: Vec<u32> = reader.read_indices().unwrap().into_u32().collect();
+    assert_eq!(positions.len(), 129 * 64, "one vertex per pixel plus the closing seam column");
+    assert_eq!(uvs.len(), positions.len());
+    let full = 2 * 128 * 63;
+    let tris = indices.len() / 3;
+    assert!(tris < full && tris > full - 200, "{tris} of {full}: only triangles across the 1 m / 3 m edge are dropped");
+    for t in indices.chunks(3) {
+        let r: Vec<f32> = t.iter().map(|&i| Vec3::from(positions[i as usize]).length()).collect();
+        let (lo, hi) = (r.iter().cloned().fold(f32::MAX, f32::min), r.iter().cloned().fold(0.0, f32::max));
+        assert!(hi / lo < 1.2, "a kept triangle spans a depth edge: {r:?}");
+    }
+    for p in &positions {
+        if (Vec3::from(*p).length() - 1.0).abs() < 1e-3 {
+            assert!(p[0] > 0.5, "near object at +x in the GLB: {p:?}");
+        }
+    }
+}
+
+#[test]
+fn exr_and_normals_png_re_read() {
+    let (depth, _) = scene();
+    let exr = depth_exr(&depth).unwrap();
+    let img = image::load_from_memory_with_format(&exr, image::ImageFormat::OpenExr).unwrap().to_rgb32f();
+    assert_eq!(img.dimensions(), (128, 64));
+    assert_eq!(img.get_pixel(96, 30).0[0], 1.0);
+    assert_eq!(img.get_pixel(0, 0).0[0], 3.0);
+    let grid = ErpGrid::new(128, 64).unwrap();
+    let normals = Image::from_fn(128, 64, |u, v| -grid.dir_from_pixel(u, v));
+    let png = normals_png(&normals).unwrap();
+    let n = image::load_from_memory(&png).unwrap().to_rgb8();
+    // Facing the camera at the panorama centre: the method's −z, +z in the export frame → blue high.
+    let c = n.get_pixel(64, 32).0;
+    assert!(c[2] > 250 && (c[0] as i32 - 128).abs() < 8, "{c:?}");
+    assert!(point_cloud_ply(&depth, &Image::filled(64, 32, [0.0; 3]), None).is_err());
+}

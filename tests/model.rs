@@ -1,0 +1,184 @@
+//! Inference with tract: the legacy-op rewrite on small generated models, typed errors for bad
+//! models, and the real FastDepth (fetched by `rpg360 setup`, as CI does) on one face with a
+//! golden reference output; the full pipeline end to end on a bundled panorama.
+#![cfg(all(not(target_arch = "wasm32"), feature = "onnx"))]
+
+use std::path::{Path, PathBuf};
+
+use prost::Message;
+use rpg360::geometry::{faces_from_erp_colour, Image};
+use rpg360::model::{resolve_spec, rewrite_legacy_ops, DepthModel, Manifest, ModelError, ModelFacts, ModelSpec, OutputMeaning};
+use tract_onnx::pb::tensor_shape_proto::{dimension, Dimension};
+use tract_onnx::pb::{
+    attribute_proto::AttributeType, type_proto, AttributeProto, GraphProto, ModelProto, NodeProto, OperatorSetIdProto,
+    TensorShapeProto, TypeProto, ValueInfoProto,
+};
+use tract_onnx::prelude::*;
+
+fn value_info(name: &str, dims: &[i64]) -> ValueInfoProto {
+    ValueInfoProto {
+        name: name.into(),
+        r#type: Some(TypeProto {
+            value: Some(type_proto::Value::TensorType(type_proto::Tensor {
+                elem_type: 1,
+                shape: Some(TensorShapeProto {
+                    dim: dims.iter().map(|&d| Dimension { value: Some(dimension::Value::DimValue(d)), ..Default::default() }).collect(),
+                }),
+            })),
+            ..Default::default()
+        }),
+        ..Default::default()
+    }
+}
+
+fn node(op: &str, inputs: &[&str], outputs: &[&str], attrs: Vec<AttributeProto>) -> NodeProto {
+    NodeProto {
+        op_type: op.into(),
+        input: inputs.iter().map(|s| s.to_string()).collect(),
+        output: outputs.iter().map(|s| s.to_string()).collect(),
+        attribute: attrs,
+        ..Default::default()
+    }
+}
+
+fn model(nodes: Vec<NodeProto>, input: ValueInfoProto, output: ValueInfoProto, opset: i64) -> ModelProto {
+    ModelProto {
+        ir_version: 3,
+        opset_import: vec![OperatorSetIdProto { domain: String::new(), version: opset }],
+        graph: Some(GraphProto { node: nodes, input: vec![input], output: vec![output], name: "g".into(), ..Default::default() }),
+        ..Default::default()
+    }
+}
+
+fn upsample_model() -> ModelProto {
+    let scales = AttributeProto { name: "scales".into(), r#type: AttributeType::Floats as i32, floats: vec![1.0, 1.0, 2.0, 2.0], ..Default::default() };
+    let mode = AttributeProto { name: "mode".into(), r#type: AttributeType::String as i32, s: b"nearest".to_vec(), ..Default::default() };
+    model(vec![node("Upsample", &["x"], &["y"], vec![scales, mode])], value_info("x", &[1, 1, 2, 3]), value_info("y", &[1, 1, 4, 6]), 7)
+}
+
+#[test]
+fn upsample_is_rewritten_to_an_equivalent_resize() {
+    // Without the rewrite tract refuses the opset-7 Upsample.
+    let proto = upsample_model();
+    let plain = tract_onnx::onnx().model_for_proto_model(&proto).and_then(|m| m.into_optimized());
+    assert!(plain.is_err(), "tract learnt Upsample: the rewrite may no longer be needed");
+
+    let mut proto = upsample_model();
+    assert_eq!(rewrite_legacy_ops(&mut proto), 1);
+    let plan = tract_onnx::onnx().model_for_proto_model(&proto).unwrap().into_optimized().unwrap().into_runnable().unwrap();
+    let x = tract_ndarray::Array4::from_shape_vec((1, 1, 2, 3), vec![1f32, 2., 3., 4., 5., 6.]).unwrap();
+    let y = plan.run(tvec!(Tensor::from(x).into())).unwrap();
+    let y: Vec<f32> = y[0].to_plain_array_view::<f32>().unwrap().iter().copied().collect();
+    // Nearest ×2: each input pixel becomes a 2×2 block.
+    let expect = [1., 1., 2., 2., 3., 3., 1., 1., 2., 2., 3., 3., 4., 4., 5., 5., 6., 6., 4., 4., 5., 5., 6., 6.];
+    assert_eq!(y, expect);
+}
+
+fn spec(meaning: OutputMeaning) -> ModelSpec {
+    ModelSpec {
+        name: "test model".into(),
+        multiple_of: Some(8),
+        fixed_size: None,
+        scale: 1.0 / 255.0,
+        mean: [0.0; 3],
+        std: [1.0; 3],
+        bgr: false,
+        meaning,
+        normals_output: None,
+        canonical_focal_over_width: None,
+    }
+}
+
+fn face(size: usize) -> Image<[f32; 3]> {
+    Image::from_fn(size, size, |i, j| [0.3 + 0.01 * (i % 7) as f32, 0.5, 0.2 + 0.01 * (j % 5) as f32])
+}
+
+#[test]
+fn bad_models_are_typed_errors_naming_the_model() {
+    let e = DepthModel::load(b"this is not onnx", spec(OutputMeaning::MetricDepth), "x".into(), 16).unwrap_err();
+    assert!(matches!(e, ModelError::NotOnnx(_)) && e.to_string().contains("not a valid ONNX model"), "{e}");
+
+    // A classifier: global pooling to a 1×3 vector.
+    let classifier = model(
+        vec![node("GlobalAveragePool", &["x"], &["p"], vec![]), node("Flatten", &["p"], &["y"], vec![])],
+        value_info("x", &[1, 3, 16, 16]),
+        value_info("y", &[1, 3]),
+        11,
+    );
+    let m = DepthModel::load(&classifier.encode_to_vec(), spec(OutputMeaning::MetricDepth), "x".into(), 16).unwrap();
+    let e = m.predict_face(&face(16)).unwrap_err();
+    assert!(e.to_string().contains("not a depth map") && e.to_string().contains("test model"), "{e}");
+
+    // A model whose output is ≤ 0 everywhere: −mean over channels.
+    let keep = AttributeProto { name: "keepdims".into(), r#type: AttributeType::Int as i32, i: 1, ..Default::default() };
+    let axes = AttributeProto { name: "axes".into(), r#type: AttributeType::Ints as i32, ints: vec![1], ..Default::default() };
+    let negative = model(
+        vec![node("ReduceMean", &["x"], &["m"], vec![keep, axes]), node("Neg", &["m"], &["y"], vec![])],
+        value_info("x", &[1, 3, 16, 16]),
+        value_info("y", &[1, 1, 16, 16]),
+        11,
+    );
+    let m = DepthModel::load(&negative.encode_to_vec(), spec(OutputMeaning::MetricDepth), "x".into(), 16).unwrap();
+    let e = m.predict_face(&face(16)).unwrap_err();
+    assert!(matches!(e, ModelError::BadValues { bad: 256, total: 256, .. }), "{e}");
+
+    // Disparity is refused, never treated as depth.
+    let e = DepthModel::load(&negative.encode_to_vec(), spec(OutputMeaning::Disparity), "x".into(), 16).unwrap_err();
+    assert!(e.to_string().contains("disparity"), "{e}");
+
+    // An unknown model without facts: the error lists exactly what is missing.
+    let e = resolve_spec(&negative.encode_to_vec(), &Manifest::bundled(), &ModelFacts::default()).unwrap_err();
+    let msg = e.to_string();
+    assert!(msg.contains("input size") && msg.contains("normalisation") && msg.contains("output means"), "{msg}");
+    let facts = ModelFacts { multiple_of: Some(8), normalisation: None, meaning: Some(OutputMeaning::MetricDepth), ..Default::default() };
+    let msg = resolve_spec(&negative.encode_to_vec(), &Manifest::bundled(), &facts).unwrap_err().to_string();
+    assert!(msg.contains("normalisation") && !msg.contains("input size"), "{msg}");
+    let facts = ModelFacts { normalisation: Some((1.0 / 255.0, [0.0; 3], [1.0; 3])), ..facts };
+    let (spec, _) = resolve_spec(&negative.encode_to_vec(), &Manifest::bundled(), &facts).unwrap();
+    assert_eq!(spec.input_size(30), [32, 32]);
+}
+
+/// The model `rpg360 setup` caches (CI runs it before the tests, as the README does).
+fn fastdepth_bytes() -> Vec<u8> {
+    let dir = std::env::var_os("RPG360_MODEL_DIR").map(PathBuf::from).unwrap_or_else(|| {
+        let base = std::env::var_os("XDG_CACHE_HOME")
+            .map(PathBuf::from)
+            .unwrap_or_else(|| PathBuf::from(std::env::var_os("HOME").unwrap_or_default()).join(".cache"));
+        base.join("rpg360/models")
+    });
+    let path = dir.join("fastdepth.onnx");
+    std::fs::read(&path).unwrap_or_else(|e| panic!("{}: {e}: run `rpg360 setup` first (scripts/test.sh does)", path.display()))
+}
+
+fn panorama(name: &str) -> Image<[f32; 3]> {
+    let p = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/assets/panoramas").join(name);
+    rpg360::io::decode_panorama(&std::fs::read(p).unwrap()).unwrap()
+}
+
+#[test]
+fn fastdepth_is_identified_and_matches_its_golden_output() {
+    let bytes = fastdepth_bytes();
+    let (spec, sha) = resolve_spec(&bytes, &Manifest::bundled(), &ModelFacts::default()).unwrap();
+    assert!(spec.name.starts_with("FastDepth"));
+    assert_eq!(spec.meaning, OutputMeaning::MetricDepth);
+    let model = DepthModel::load(&bytes, spec, sha, 64).unwrap();
+    assert_eq!(model.input_size(), [64, 64]);
+    let faces = faces_from_erp_colour(&panorama("da2_a0.png"), 64).unwrap();
+    let out = model.predict_face(&faces[4]).unwrap();
+    assert_eq!((out.z_depth.width, out.z_depth.height), (64, 64));
+    assert!(out.z_depth.pixels.iter().all(|d| d.is_finite() && *d > 0.1 && *d < 20.0));
+
+    let golden = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/golden/fastdepth_da2_a0_face4_64.npy");
+    match std::fs::read(&golden) {
+        Ok(b) => {
+            let reference = rpg360::io::read_npy_f32_2d(&b).unwrap();
+            let max = reference.pixels.iter().zip(&out.z_depth.pixels).map(|(a, b)| (a - b).abs()).fold(0.0f32, f32::max);
+            assert!(max < 1e-3, "FastDepth output moved from the golden reference by {max} m");
+        }
+        Err(_) => {
+            std::fs::create_dir_all(golden.parent().unwrap()).unwrap();
+            std::fs::write(&golden, rpg360::io::write_npy_f32_2d(&out.z_depth).unwrap()).unwrap();
+            panic!("wrote missing golden file {}: verify it and commit it", golden.display());
+        }
+    }
+}
