@@ -7,7 +7,9 @@ use std::path::{Path, PathBuf};
 
 use prost::Message;
 use rpg360::geometry::{faces_from_erp_colour, Image};
-use rpg360::model::{resolve_spec, rewrite_legacy_ops, DepthModel, Manifest, ModelError, ModelFacts, ModelSpec, OutputMeaning};
+use rpg360::model::{
+    resolve_spec, rewrite_legacy_ops, DepthModel, Manifest, ModelError, ModelFacts, ModelSpec, OutputMeaning,
+};
 use tract_onnx::pb::tensor_shape_proto::{dimension, Dimension};
 use tract_onnx::pb::{
     attribute_proto::AttributeType, type_proto, AttributeProto, GraphProto, ModelProto, NodeProto, OperatorSetIdProto,
@@ -22,7 +24,10 @@ fn value_info(name: &str, dims: &[i64]) -> ValueInfoProto {
             value: Some(type_proto::Value::TensorType(type_proto::Tensor {
                 elem_type: 1,
                 shape: Some(TensorShapeProto {
-                    dim: dims.iter().map(|&d| Dimension { value: Some(dimension::Value::DimValue(d)), ..Default::default() }).collect(),
+                    dim: dims
+                        .iter()
+                        .map(|&d| Dimension { value: Some(dimension::Value::DimValue(d)), ..Default::default() })
+                        .collect(),
                 }),
             })),
             ..Default::default()
@@ -45,15 +50,36 @@ fn model(nodes: Vec<NodeProto>, input: ValueInfoProto, output: ValueInfoProto, o
     ModelProto {
         ir_version: 3,
         opset_import: vec![OperatorSetIdProto { domain: String::new(), version: opset }],
-        graph: Some(GraphProto { node: nodes, input: vec![input], output: vec![output], name: "g".into(), ..Default::default() }),
+        graph: Some(GraphProto {
+            node: nodes,
+            input: vec![input],
+            output: vec![output],
+            name: "g".into(),
+            ..Default::default()
+        }),
         ..Default::default()
     }
 }
 
 fn upsample_model() -> ModelProto {
-    let scales = AttributeProto { name: "scales".into(), r#type: AttributeType::Floats as i32, floats: vec![1.0, 1.0, 2.0, 2.0], ..Default::default() };
-    let mode = AttributeProto { name: "mode".into(), r#type: AttributeType::String as i32, s: b"nearest".to_vec(), ..Default::default() };
-    model(vec![node("Upsample", &["x"], &["y"], vec![scales, mode])], value_info("x", &[1, 1, 2, 3]), value_info("y", &[1, 1, 4, 6]), 7)
+    let scales = AttributeProto {
+        name: "scales".into(),
+        r#type: AttributeType::Floats as i32,
+        floats: vec![1.0, 1.0, 2.0, 2.0],
+        ..Default::default()
+    };
+    let mode = AttributeProto {
+        name: "mode".into(),
+        r#type: AttributeType::String as i32,
+        s: b"nearest".to_vec(),
+        ..Default::default()
+    };
+    model(
+        vec![node("Upsample", &["x"], &["y"], vec![scales, mode])],
+        value_info("x", &[1, 1, 2, 3]),
+        value_info("y", &[1, 1, 4, 6]),
+        7,
+    )
 }
 
 #[test]
@@ -65,7 +91,8 @@ fn upsample_is_rewritten_to_an_equivalent_resize() {
 
     let mut proto = upsample_model();
     assert_eq!(rewrite_legacy_ops(&mut proto), 1);
-    let plan = tract_onnx::onnx().model_for_proto_model(&proto).unwrap().into_optimized().unwrap().into_runnable().unwrap();
+    let plan =
+        tract_onnx::onnx().model_for_proto_model(&proto).unwrap().into_optimized().unwrap().into_runnable().unwrap();
     let x = tract_ndarray::Array4::from_shape_vec((1, 1, 2, 3), vec![1f32, 2., 3., 4., 5., 6.]).unwrap();
     let y = plan.run(tvec!(Tensor::from(x).into())).unwrap();
     let y: Vec<f32> = y[0].to_plain_array_view::<f32>().unwrap().iter().copied().collect();
@@ -110,8 +137,10 @@ fn bad_models_are_typed_errors_naming_the_model() {
     assert!(e.to_string().contains("not a depth map") && e.to_string().contains("test model"), "{e}");
 
     // A model whose output is ≤ 0 everywhere: −mean over channels.
-    let keep = AttributeProto { name: "keepdims".into(), r#type: AttributeType::Int as i32, i: 1, ..Default::default() };
-    let axes = AttributeProto { name: "axes".into(), r#type: AttributeType::Ints as i32, ints: vec![1], ..Default::default() };
+    let keep =
+        AttributeProto { name: "keepdims".into(), r#type: AttributeType::Int as i32, i: 1, ..Default::default() };
+    let axes =
+        AttributeProto { name: "axes".into(), r#type: AttributeType::Ints as i32, ints: vec![1], ..Default::default() };
     let negative = model(
         vec![node("ReduceMean", &["x"], &["m"], vec![keep, axes]), node("Neg", &["m"], &["y"], vec![])],
         value_info("x", &[1, 3, 16, 16]),
@@ -130,7 +159,12 @@ fn bad_models_are_typed_errors_naming_the_model() {
     let e = resolve_spec(&negative.encode_to_vec(), &Manifest::bundled(), &ModelFacts::default()).unwrap_err();
     let msg = e.to_string();
     assert!(msg.contains("input size") && msg.contains("normalisation") && msg.contains("output means"), "{msg}");
-    let facts = ModelFacts { multiple_of: Some(8), normalisation: None, meaning: Some(OutputMeaning::MetricDepth), ..Default::default() };
+    let facts = ModelFacts {
+        multiple_of: Some(8),
+        normalisation: None,
+        meaning: Some(OutputMeaning::MetricDepth),
+        ..Default::default()
+    };
     let msg = resolve_spec(&negative.encode_to_vec(), &Manifest::bundled(), &facts).unwrap_err().to_string();
     assert!(msg.contains("normalisation") && !msg.contains("input size"), "{msg}");
     let facts = ModelFacts { normalisation: Some((1.0 / 255.0, [0.0; 3], [1.0; 3])), ..facts };
@@ -147,7 +181,8 @@ fn fastdepth_bytes() -> Vec<u8> {
         base.join("rpg360/models")
     });
     let path = dir.join("fastdepth.onnx");
-    std::fs::read(&path).unwrap_or_else(|e| panic!("{}: {e}: run `rpg360 setup` first (scripts/test.sh does)", path.display()))
+    std::fs::read(&path)
+        .unwrap_or_else(|e| panic!("{}: {e}: run `rpg360 setup` first (scripts/test.sh does)", path.display()))
 }
 
 fn panorama(name: &str) -> Image<[f32; 3]> {
@@ -172,7 +207,8 @@ fn fastdepth_is_identified_and_matches_its_golden_output() {
     match std::fs::read(&golden) {
         Ok(b) => {
             let reference = rpg360::io::read_npy_f32_2d(&b).unwrap();
-            let max = reference.pixels.iter().zip(&out.z_depth.pixels).map(|(a, b)| (a - b).abs()).fold(0.0f32, f32::max);
+            let max =
+                reference.pixels.iter().zip(&out.z_depth.pixels).map(|(a, b)| (a - b).abs()).fold(0.0f32, f32::max);
             assert!(max < 1e-3, "FastDepth output moved from the golden reference by {max} m");
         }
         Err(_) => {

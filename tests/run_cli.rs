@@ -24,11 +24,35 @@ fn run_on_a_real_panorama_reduces_the_seam_jumps_and_writes_everything() {
     let pano = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/assets/panoramas/da2_b0.png");
     let out = tmp("b0");
     let o = bin()
-        .args(["run", "--image", s(&pano), "--model-id", "fastdepth", "--out", s(&out), "--face-size", "128", "--iterations", "100,50,10"])
+        .args([
+            "run",
+            "--image",
+            s(&pano),
+            "--model-id",
+            "fastdepth",
+            "--out",
+            s(&out),
+            "--face-size",
+            "128",
+            "--iterations",
+            "100,50,10",
+        ])
         .output()
         .unwrap();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    for f in ["depth.npy", "depth16.png", "depth.exr", "normals.npy", "normals.png", "confidence.png", "scales.json", "loss.json", "points.ply", "scene.glb", "run.json"] {
+    for f in [
+        "depth.npy",
+        "depth16.png",
+        "depth.exr",
+        "normals.npy",
+        "normals.png",
+        "confidence.png",
+        "scales.json",
+        "loss.json",
+        "points.ply",
+        "scene.glb",
+        "run.json",
+    ] {
         assert!(out.join(f).exists(), "{f} missing");
     }
     for c in 0..6 {
@@ -44,7 +68,10 @@ fn run_on_a_real_panorama_reduces_the_seam_jumps_and_writes_everything() {
 
     // The faces it wrote are exactly what `refine --faces` reads.
     let again = tmp("b0-refine");
-    let o = bin().args(["refine", "--rgb", s(&pano), "--faces", s(&out.join("faces")), "--out", s(&again), "--method", "seam"]).output().unwrap();
+    let o = bin()
+        .args(["refine", "--rgb", s(&pano), "--faces", s(&out.join("faces")), "--out", s(&again), "--method", "seam"])
+        .output()
+        .unwrap();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
 }
 

@@ -1,7 +1,7 @@
 //! wasm-bindgen tests of the exported JS API, run in headless Node (the CPU path).
 #![cfg(target_arch = "wasm32")]
 
-use rpg360::web::{evaluate_depth, merge_face_depths, refine_faces, split_panorama, synth_room, version};
+use rpg360::web::{evaluate_depth, merge_face_depths, refine_faces, run_panorama, split_panorama, synth_room, version};
 use wasm_bindgen::JsValue;
 use wasm_bindgen_test::*;
 
@@ -121,4 +121,40 @@ fn refines_scaled_faces_single_threaded() {
     assert!(message(refine_faces(&png, depth[..4].to_vec(), None, "seam").unwrap_err()).contains("exactly 6 faces"));
     assert!(message(refine_faces(&png, depth.clone(), None, "best").unwrap_err()).contains("unknown method 'best'"));
     assert!(message(refine_faces(b"xx", depth, None, "seam").unwrap_err()).contains("cannot decode"));
+}
+
+#[wasm_bindgen::prelude::wasm_bindgen(module = "fs")]
+extern "C" {
+    #[wasm_bindgen(js_name = readFileSync, catch)]
+    fn read_file_sync(path: &str) -> Result<js_sys::Uint8Array, JsValue>;
+}
+
+/// The FastDepth file cached by `rpg360 setup` (scripts/test.sh runs it before these tests).
+fn fastdepth_bytes() -> Vec<u8> {
+    let env = js_sys::Reflect::get(&js_sys::Reflect::get(&js_sys::global(), &"process".into()).unwrap(), &"env".into())
+        .unwrap();
+    let get = |k: &str| js_sys::Reflect::get(&env, &k.into()).ok().and_then(|v| v.as_string());
+    let dir = get("RPG360_MODEL_DIR").unwrap_or_else(|| {
+        let cache = get("XDG_CACHE_HOME").unwrap_or_else(|| format!("{}/.cache", get("HOME").unwrap_or_default()));
+        format!("{cache}/rpg360/models")
+    });
+    let path = format!("{dir}/fastdepth.onnx");
+    read_file_sync(&path).unwrap_or_else(|_| panic!("{path} missing: run `rpg360 setup` first")).to_vec()
+}
+
+#[wasm_bindgen_test]
+fn runs_fastdepth_on_a_panorama_in_node() {
+    let model = fastdepth_bytes();
+    let scene = rpg360::RoomScene::random(8);
+    let erp = scene.render_erp(rpg360::ErpGrid::new(256, 128).unwrap());
+    let png = rpg360::io::encode_png_rgb(&erp.rgb).unwrap();
+    let out = run_panorama(&png, &model, "seam", Some(64)).unwrap();
+    assert_eq!(out.width(), 256);
+    let d = out.depth_m();
+    assert!(d.iter().all(|x| x.is_finite() && *x > 0.0));
+    assert!(out.points_ply().unwrap().starts_with(b"ply\n"));
+    assert_eq!(&out.scene_glb().unwrap()[..4], b"glTF");
+    // Not a model, and a model refused for what it is.
+    assert!(message(run_panorama(&png, b"nope", "seam", Some(64)).unwrap_err()).contains("not a valid ONNX model"));
+    assert!(message(run_panorama(&png, &model, "best", Some(64)).unwrap_err()).contains("unknown method"));
 }

@@ -231,6 +231,9 @@ pub struct RefineOutput {
     scales_final: Vec<f32>,
     backend: String,
     invalid_face_pixels: usize,
+    rgb: Image<[f32; 3]>,
+    depth_image: Image<f32>,
+    normals_image: Image<glam::Vec3>,
 }
 
 #[wasm_bindgen]
@@ -273,6 +276,59 @@ impl RefineOutput {
     pub fn invalid_face_pixels(&self) -> usize {
         self.invalid_face_pixels
     }
+    /// The point cloud as binary PLY (right-handed y-up, metres, with colour and normals).
+    #[wasm_bindgen(js_name = pointsPly)]
+    pub fn points_ply(&self) -> Result<Vec<u8>, JsError> {
+        crate::export::point_cloud_ply(&self.depth_image, &self.rgb, Some(&self.normals_image)).map_err(js_err)
+    }
+    /// The depth-displaced textured sphere as GLB (right-handed y-up).
+    #[wasm_bindgen(js_name = sceneGlb)]
+    pub fn scene_glb(&self) -> Result<Vec<u8>, JsError> {
+        let png = crate::io::encode_png_rgb(&self.rgb).map_err(js_err)?;
+        crate::export::scene_glb(&self.depth_image, &png, &Default::default()).map_err(js_err)
+    }
+    /// Depth as a uint16 PNG in millimetres.
+    #[wasm_bindgen(js_name = depthPng16)]
+    pub fn depth_png16(&self) -> Result<Vec<u8>, JsError> {
+        crate::io::encode_depth_png16_mm(&self.depth_image).map_err(js_err)
+    }
+}
+
+fn output_of(r: crate::optim::RefineResult, rgb: Image<[f32; 3]>) -> RefineOutput {
+    RefineOutput {
+        width: r.radial_depth_m.width,
+        depth_m: r.radial_depth_m.pixels.clone(),
+        normals: r.normals_world.pixels.iter().flat_map(|n| n.to_array()).collect(),
+        confidence: r.confidence.pixels,
+        scales_aligned: r.scales_aligned.to_vec(),
+        scales_final: r.scales_final.to_vec(),
+        backend: r.backend,
+        invalid_face_pixels: r.invalid_face_pixels,
+        rgb,
+        depth_image: r.radial_depth_m,
+        normals_image: r.normals_world,
+    }
+}
+
+/// The full pipeline on an encoded panorama with a user-supplied ONNX depth model (bytes of a
+/// browser File, a fetch, a file): faces → model → merge → align → optimise, on the CPU solver.
+/// A model that is not in models-manifest.json is refused with the list of missing facts.
+#[wasm_bindgen(js_name = runPanorama)]
+pub fn run_panorama(
+    panorama: &[u8],
+    model: &[u8],
+    method: &str,
+    face_size: Option<usize>,
+) -> Result<RefineOutput, JsError> {
+    let method: Method = method.parse().map_err(|e: String| JsError::new(&e))?;
+    let rgb = decode_panorama(panorama).map_err(js_err)?;
+    let face_size = face_size.unwrap_or(rgb.width / 4);
+    let manifest = crate::model::Manifest::bundled();
+    let (spec, sha) = crate::model::resolve_spec(model, &manifest, &Default::default()).map_err(js_err)?;
+    let model = crate::model::DepthModel::load(model, spec, sha, face_size).map_err(js_err)?;
+    let out = crate::pipeline::run_pipeline(&rgb, &model, face_size, method, &RefineParams::default(), &mut |_| {})
+        .map_err(js_err)?;
+    Ok(output_of(out.refined, rgb))
 }
 
 /// Refines six per-face z-depth maps (`Float32Array`s of F·F metres, METHOD.md order) with the
@@ -308,14 +364,5 @@ pub fn refine_faces(
     };
     let preds = FacePredictions { z_depth_m, normals_cam };
     let r = refine(&rgb, &preds, method, &RefineParams::default(), &mut |_| {}).map_err(js_err)?;
-    Ok(RefineOutput {
-        width: r.radial_depth_m.width,
-        depth_m: r.radial_depth_m.pixels,
-        normals: r.normals_world.pixels.iter().flat_map(|n| n.to_array()).collect(),
-        confidence: r.confidence.pixels,
-        scales_aligned: r.scales_aligned.to_vec(),
-        scales_final: r.scales_final.to_vec(),
-        backend: r.backend,
-        invalid_face_pixels: r.invalid_face_pixels,
-    })
+    Ok(output_of(r, rgb))
 }
