@@ -158,3 +158,23 @@ fn runs_fastdepth_on_a_panorama_in_node() {
     assert!(message(run_panorama(&png, b"nope", "seam", Some(64)).unwrap_err()).contains("not a valid ONNX model"));
     assert!(message(run_panorama(&png, &model, "best", Some(64)).unwrap_err()).contains("unknown method"));
 }
+
+/// Not a test: the wasm inference figure for the benchmark table (run with --include-ignored).
+#[wasm_bindgen_test]
+#[ignore]
+fn bench_fastdepth_per_face_in_node() {
+    let bytes = fastdepth_bytes();
+    let manifest = rpg360::model::Manifest::bundled();
+    for face in [224usize, 256] {
+        let (spec, sha) = rpg360::model::resolve_spec(&bytes, &manifest, &Default::default()).unwrap();
+        let model = rpg360::model::DepthModel::load(&bytes, spec, sha, face).unwrap();
+        let img = rpg360::Image::filled(face, face, [0.4f32, 0.5, 0.6]);
+        model.predict_face(&img).unwrap();
+        let t = web_time::Instant::now();
+        for _ in 0..6 {
+            model.predict_face(&img).unwrap();
+        }
+        let ms = t.elapsed().as_secs_f64() * 1e3 / 6.0;
+        web_sys::console::log_1(&format!("wasm (Node) FastDepth {face}x{face}: {ms:.1} ms / face").into());
+    }
+}
