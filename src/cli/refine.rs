@@ -9,13 +9,14 @@ use rpg360::optim::{refine, FacePredictions, Method, RefineParams};
 
 use super::{in_file, make_dir, read, write, CliError, CliResult};
 
-fn parse3<T: std::str::FromStr>(s: &str) -> Result<[T; 3], String> {
+/// Three comma-separated values (per level, or per colour channel).
+pub fn parse3<T: std::str::FromStr>(s: &str) -> Result<[T; 3], String> {
     let parts: Vec<T> = s
         .split(',')
         .map(|x| x.trim().parse::<T>())
         .collect::<Result<_, _>>()
         .map_err(|_| format!("'{s}' is not a comma-separated list of numbers"))?;
-    parts.try_into().map_err(|_| format!("'{s}' must have exactly 3 values, coarsest level first"))
+    parts.try_into().map_err(|_| format!("'{s}' must have exactly 3 values"))
 }
 
 /// Arguments of `rpg360 refine`; defaults are METHOD.md's.

@@ -9,7 +9,7 @@ use rpg360::io as rio;
 use rpg360::model::{resolve_spec, sha256_hex, DepthModel, Manifest, ModelFacts, OutputMeaning};
 use rpg360::pipeline::{run_pipeline, PipelineProgress};
 
-use super::refine::{write_refine_outputs, SolverArgs};
+use super::refine::{parse3, write_refine_outputs, SolverArgs};
 use super::{in_file, make_dir, read, write, CliError, CliResult};
 
 /// Where `setup` caches models and `--model-id` looks for them: `$RPG360_MODEL_DIR`, else
@@ -110,15 +110,6 @@ pub fn setup_command(args: SetupArgs) -> CliResult<()> {
     Ok(())
 }
 
-fn parse_floats3(s: &str) -> Result<[f32; 3], String> {
-    let v: Vec<f32> = s
-        .split(',')
-        .map(|x| x.trim().parse::<f32>())
-        .collect::<Result<_, _>>()
-        .map_err(|_| format!("'{s}' is not three comma-separated numbers"))?;
-    v.try_into().map_err(|_| format!("'{s}' must have exactly 3 values"))
-}
-
 fn parse_meaning(s: &str) -> Result<OutputMeaning, String> {
     match s {
         "metric_depth" => Ok(OutputMeaning::MetricDepth),
@@ -156,10 +147,10 @@ pub struct RunArgs {
     #[arg(long)]
     input_scale: Option<f32>,
     /// For a model not in the manifest: per-channel mean after scaling.
-    #[arg(long, value_parser = parse_floats3)]
+    #[arg(long, value_parser = parse3::<f32>)]
     input_mean: Option<[f32; 3]>,
     /// For a model not in the manifest: per-channel std.
-    #[arg(long, value_parser = parse_floats3)]
+    #[arg(long, value_parser = parse3::<f32>)]
     input_std: Option<[f32; 3]>,
     /// What the model's output means: metric_depth, relative_depth or disparity.
     #[arg(long, value_parser = parse_meaning)]
