@@ -148,15 +148,31 @@ fn runs_fastdepth_on_a_panorama_in_node() {
     let scene = rpg360::RoomScene::random(8);
     let erp = scene.render_erp(rpg360::ErpGrid::new(256, 128).unwrap());
     let png = rpg360::io::encode_png_rgb(&erp.rgb).unwrap();
-    let out = run_panorama(&png, &model, "seam", Some(64)).unwrap();
+    let out = run_panorama(&png, &model, "seam", Some(64), JsValue::UNDEFINED).unwrap();
     assert_eq!(out.width(), 256);
     let d = out.depth_m();
     assert!(d.iter().all(|x| x.is_finite() && *x > 0.0));
     assert!(out.points_ply().unwrap().starts_with(b"ply\n"));
     assert_eq!(&out.scene_glb().unwrap()[..4], b"glTF");
     // Not a model, and a model refused for what it is.
-    assert!(message(run_panorama(&png, b"nope", "seam", Some(64)).unwrap_err()).contains("not a valid ONNX model"));
-    assert!(message(run_panorama(&png, &model, "best", Some(64)).unwrap_err()).contains("unknown method"));
+    assert!(message(run_panorama(&png, b"nope", "seam", Some(64), JsValue::UNDEFINED).unwrap_err())
+        .contains("not a valid ONNX model"));
+    assert!(message(run_panorama(&png, &model, "best", Some(64), JsValue::UNDEFINED).unwrap_err())
+        .contains("unknown method"));
+    let bad = js_sys::Object::new();
+    js_sys::Reflect::set(&bad, &"inputSise".into(), &5.into()).unwrap();
+    assert!(message(run_panorama(&png, &model, "seam", Some(64), bad.into()).unwrap_err()).contains("unknown fact"));
+
+    // An unknown model (a generated one): refused with the missing facts, accepted with them.
+    let unknown = mean_model();
+    let e = message(run_panorama(&png, &unknown, "seam", Some(64), JsValue::UNDEFINED).unwrap_err());
+    assert!(e.contains("input size") && e.contains("normalisation") && e.contains("output means"), "{e}");
+    let facts = js_sys::Object::new();
+    js_sys::Reflect::set(&facts, &"inputMultiple".into(), &8.into()).unwrap();
+    js_sys::Reflect::set(&facts, &"inputScale".into(), &(1.0 / 255.0).into()).unwrap();
+    js_sys::Reflect::set(&facts, &"outputMeaning".into(), &"relative_depth".into()).unwrap();
+    let out = run_panorama(&png, &unknown, "seam", Some(64), facts.into()).unwrap();
+    assert!(out.depth_m().iter().all(|x| x.is_finite() && *x > 0.0));
 }
 
 /// Not a test: the wasm inference figure for the benchmark table (run with --include-ignored).
@@ -177,4 +193,59 @@ fn bench_fastdepth_per_face_in_node() {
         let ms = t.elapsed().as_secs_f64() * 1e3 / 6.0;
         web_sys::console::log_1(&format!("wasm (Node) FastDepth {face}x{face}: {ms:.1} ms / face").into());
     }
+}
+
+/// A tiny ONNX model: the mean over the colour channels (a positive "depth" map), 1×1×H×W.
+fn mean_model() -> Vec<u8> {
+    use prost::Message;
+    use tract_onnx::pb::tensor_shape_proto::{dimension, Dimension};
+    use tract_onnx::pb::*;
+    let vi = |name: &str, dims: &[i64]| ValueInfoProto {
+        name: name.into(),
+        r#type: Some(TypeProto {
+            value: Some(type_proto::Value::TensorType(type_proto::Tensor {
+                elem_type: 1,
+                shape: Some(TensorShapeProto {
+                    dim: dims
+                        .iter()
+                        .map(|&d| Dimension { value: Some(dimension::Value::DimValue(d)), ..Default::default() })
+                        .collect(),
+                }),
+            })),
+            ..Default::default()
+        }),
+        ..Default::default()
+    };
+    let attr_keep = AttributeProto {
+        name: "keepdims".into(),
+        r#type: attribute_proto::AttributeType::Int as i32,
+        i: 1,
+        ..Default::default()
+    };
+    let attr_axes = AttributeProto {
+        name: "axes".into(),
+        r#type: attribute_proto::AttributeType::Ints as i32,
+        ints: vec![1],
+        ..Default::default()
+    };
+    let node = NodeProto {
+        op_type: "ReduceMean".into(),
+        input: vec!["x".into()],
+        output: vec!["y".into()],
+        attribute: vec![attr_keep, attr_axes],
+        ..Default::default()
+    };
+    ModelProto {
+        ir_version: 7,
+        opset_import: vec![OperatorSetIdProto { domain: String::new(), version: 11 }],
+        graph: Some(GraphProto {
+            node: vec![node],
+            input: vec![vi("x", &[1, 3, 64, 64])],
+            output: vec![vi("y", &[1, 1, 64, 64])],
+            name: "mean".into(),
+            ..Default::default()
+        }),
+        ..Default::default()
+    }
+    .encode_to_vec()
 }

@@ -310,21 +310,74 @@ fn output_of(r: crate::optim::RefineResult, rgb: Image<[f32; 3]>) -> RefineOutpu
     }
 }
 
+fn facts_from_js(facts: &JsValue) -> Result<crate::model::ModelFacts, JsError> {
+    use crate::model::{ModelFacts, OutputMeaning};
+    let mut out = ModelFacts::default();
+    if facts.is_undefined() || facts.is_null() {
+        return Ok(out);
+    }
+    let bad = |k: &str, why: &str| JsError::new(&format!("runPanorama facts.{k}: {why}"));
+    let get = |k: &str| js_sys::Reflect::get(facts, &k.into()).ok().filter(|v| !v.is_undefined() && !v.is_null());
+    let nums = |k: &str, n: usize| -> Result<Option<Vec<f64>>, JsError> {
+        match get(k) {
+            None => Ok(None),
+            Some(v) => {
+                let arr: Vec<f64> = js_sys::Array::from(&v).iter().filter_map(|x| x.as_f64()).collect();
+                if arr.len() == n {
+                    Ok(Some(arr))
+                } else {
+                    Err(bad(k, &format!("needs {n} numbers")))
+                }
+            }
+        }
+    };
+    const KNOWN: [&str; 6] = ["inputMultiple", "inputSize", "inputScale", "inputMean", "inputStd", "outputMeaning"];
+    if let Some(obj) = facts.dyn_ref::<js_sys::Object>() {
+        for key in js_sys::Object::keys(obj).iter().filter_map(|k| k.as_string()) {
+            if !KNOWN.contains(&key.as_str()) {
+                return Err(bad(&key, &format!("unknown fact (known: {})", KNOWN.join(", "))));
+            }
+        }
+    }
+    out.multiple_of = get("inputMultiple").and_then(|v| v.as_f64()).map(|v| v as usize);
+    out.fixed_size = nums("inputSize", 2)?.map(|v| [v[0] as usize, v[1] as usize]);
+    let scale = get("inputScale").and_then(|v| v.as_f64());
+    let (mean, std) = (nums("inputMean", 3)?, nums("inputStd", 3)?);
+    if scale.is_some() || mean.is_some() || std.is_some() {
+        let three = |v: Option<Vec<f64>>, d: f32| v.map(|v| [v[0] as f32, v[1] as f32, v[2] as f32]).unwrap_or([d; 3]);
+        out.normalisation = Some((scale.unwrap_or(1.0 / 255.0) as f32, three(mean, 0.0), three(std, 1.0)));
+    }
+    out.meaning = match get("outputMeaning").and_then(|v| v.as_string()).as_deref() {
+        None => None,
+        Some("metric_depth") => Some(OutputMeaning::MetricDepth),
+        Some("relative_depth") => Some(OutputMeaning::RelativeDepth),
+        Some("disparity") => Some(OutputMeaning::Disparity),
+        Some(other) => {
+            return Err(bad("outputMeaning", &format!("'{other}': use metric_depth, relative_depth or disparity")))
+        }
+    };
+    Ok(out)
+}
+
 /// The full pipeline on an encoded panorama with a user-supplied ONNX depth model (bytes of a
 /// browser File, a fetch, a file): faces → model → merge → align → optimise, on the CPU solver.
-/// A model that is not in models-manifest.json is refused with the list of missing facts.
+/// A model that is not in models-manifest.json needs `facts`: `{ inputMultiple | inputSize: [h, w],
+/// inputScale, inputMean: [3], inputStd: [3], outputMeaning }`; without them the error lists
+/// exactly what is missing.
 #[wasm_bindgen(js_name = runPanorama)]
 pub fn run_panorama(
     panorama: &[u8],
     model: &[u8],
     method: &str,
     face_size: Option<usize>,
+    facts: JsValue,
 ) -> Result<RefineOutput, JsError> {
     let method: Method = method.parse().map_err(|e: String| JsError::new(&e))?;
     let rgb = decode_panorama(panorama).map_err(js_err)?;
     let face_size = face_size.unwrap_or(rgb.width / 4);
     let manifest = crate::model::Manifest::bundled();
-    let (spec, sha) = crate::model::resolve_spec(model, &manifest, &Default::default()).map_err(js_err)?;
+    let facts = facts_from_js(&facts)?;
+    let (spec, sha) = crate::model::resolve_spec(model, &manifest, &facts).map_err(js_err)?;
     let model = crate::model::DepthModel::load(model, spec, sha, face_size).map_err(js_err)?;
     let out = crate::pipeline::run_pipeline(&rgb, &model, face_size, method, &RefineParams::default(), &mut |_| {})
         .map_err(js_err)?;
