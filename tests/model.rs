@@ -10,31 +10,15 @@ use rpg360::geometry::{faces_from_erp_colour, Image};
 use rpg360::model::{
     resolve_spec, rewrite_legacy_ops, DepthModel, Manifest, ModelError, ModelFacts, ModelSpec, OutputMeaning,
 };
-use tract_onnx::pb::tensor_shape_proto::{dimension, Dimension};
 use tract_onnx::pb::{
-    attribute_proto::AttributeType, type_proto, AttributeProto, GraphProto, ModelProto, NodeProto, OperatorSetIdProto,
-    TensorShapeProto, TypeProto, ValueInfoProto,
+    attribute_proto::AttributeType, AttributeProto, GraphProto, ModelProto, NodeProto, OperatorSetIdProto,
+    ValueInfoProto,
 };
 use tract_onnx::prelude::*;
 
-fn value_info(name: &str, dims: &[i64]) -> ValueInfoProto {
-    ValueInfoProto {
-        name: name.into(),
-        r#type: Some(TypeProto {
-            value: Some(type_proto::Value::TensorType(type_proto::Tensor {
-                elem_type: 1,
-                shape: Some(TensorShapeProto {
-                    dim: dims
-                        .iter()
-                        .map(|&d| Dimension { value: Some(dimension::Value::DimValue(d)), ..Default::default() })
-                        .collect(),
-                }),
-            })),
-            ..Default::default()
-        }),
-        ..Default::default()
-    }
-}
+#[path = "common/onnx.rs"]
+mod onnx;
+use onnx::value_info;
 
 fn node(op: &str, inputs: &[&str], outputs: &[&str], attrs: Vec<AttributeProto>) -> NodeProto {
     NodeProto {
@@ -150,6 +134,21 @@ fn bad_models_are_typed_errors_naming_the_model() {
     let m = DepthModel::load(&negative.encode_to_vec(), spec(OutputMeaning::MetricDepth), "x".into(), 16).unwrap();
     let e = m.predict_face(&face(16)).unwrap_err();
     assert!(matches!(e, ModelError::BadValues { bad: 256, total: 256, .. }), "{e}");
+
+    // An operator tract does not know: a tract error that names the model and the stage.
+    let alien = model(
+        vec![node("NoSuchOperator", &["x"], &["y"], vec![])],
+        value_info("x", &[1, 3, 16, 16]),
+        value_info("y", &[1, 1, 16, 16]),
+        11,
+    );
+    let e = DepthModel::load(&alien.encode_to_vec(), spec(OutputMeaning::MetricDepth), "x".into(), 16).unwrap_err();
+    assert!(
+        matches!(e, ModelError::Tract { .. })
+            && e.to_string().contains("test model")
+            && e.to_string().contains("failed"),
+        "{e}"
+    );
 
     // Disparity is refused, never treated as depth.
     let e = DepthModel::load(&negative.encode_to_vec(), spec(OutputMeaning::Disparity), "x".into(), 16).unwrap_err();

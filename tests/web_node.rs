@@ -5,6 +5,9 @@ use rpg360::web::{evaluate_depth, merge_face_depths, refine_faces, run_panorama,
 use wasm_bindgen::JsValue;
 use wasm_bindgen_test::*;
 
+#[path = "common/onnx.rs"]
+mod onnx;
+
 fn png_rgb(w: u32, h: u32) -> Vec<u8> {
     let img = rpg360::Image::filled(w as usize, h as usize, [0.25f32, 0.5, 0.75]);
     rpg360::io::encode_png_rgb(&img).unwrap()
@@ -198,24 +201,8 @@ fn bench_fastdepth_per_face_in_node() {
 /// A tiny ONNX model: the mean over the colour channels (a positive "depth" map), 1×1×H×W.
 fn mean_model() -> Vec<u8> {
     use prost::Message;
-    use tract_onnx::pb::tensor_shape_proto::{dimension, Dimension};
     use tract_onnx::pb::*;
-    let vi = |name: &str, dims: &[i64]| ValueInfoProto {
-        name: name.into(),
-        r#type: Some(TypeProto {
-            value: Some(type_proto::Value::TensorType(type_proto::Tensor {
-                elem_type: 1,
-                shape: Some(TensorShapeProto {
-                    dim: dims
-                        .iter()
-                        .map(|&d| Dimension { value: Some(dimension::Value::DimValue(d)), ..Default::default() })
-                        .collect(),
-                }),
-            })),
-            ..Default::default()
-        }),
-        ..Default::default()
-    };
+    let vi = onnx::value_info;
     let attr_keep = AttributeProto {
         name: "keepdims".into(),
         r#type: attribute_proto::AttributeType::Int as i32,

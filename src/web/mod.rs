@@ -224,8 +224,6 @@ fn faces_from_js(
 #[derive(Debug)]
 pub struct RefineOutput {
     width: usize,
-    depth_m: Vec<f32>,
-    normals: Vec<f32>,
     confidence: Vec<f32>,
     scales_aligned: Vec<f32>,
     scales_final: Vec<f32>,
@@ -246,11 +244,11 @@ impl RefineOutput {
     /// Refined radial depth (metres), row-major.
     #[wasm_bindgen(js_name = depthM)]
     pub fn depth_m(&self) -> Vec<f32> {
-        self.depth_m.clone()
+        self.depth_image.pixels.clone()
     }
     /// Refined world normals (x, y, z per pixel).
     pub fn normals(&self) -> Vec<f32> {
-        self.normals.clone()
+        self.normals_image.pixels.iter().flat_map(|n| n.to_array()).collect()
     }
     /// Confidence m per pixel.
     pub fn confidence(&self) -> Vec<f32> {
@@ -297,8 +295,6 @@ impl RefineOutput {
 fn output_of(r: crate::optim::RefineResult, rgb: Image<[f32; 3]>) -> RefineOutput {
     RefineOutput {
         width: r.radial_depth_m.width,
-        depth_m: r.radial_depth_m.pixels.clone(),
-        normals: r.normals_world.pixels.iter().flat_map(|n| n.to_array()).collect(),
         confidence: r.confidence.pixels,
         scales_aligned: r.scales_aligned.to_vec(),
         scales_final: r.scales_final.to_vec(),
