@@ -1,0 +1,49 @@
+#!/usr/bin/env bash
+# Assembles the servable app in target/www-site/:
+#   www/ (page, worker, viewer, service worker, manifest)    → ./
+#   target/wasm-pkg/ (scripts/build_wasm.sh)                   → pkg/
+#   tests/assets/panoramas/da2_a0.png + its licence            → sample/
+#   the default model from the cache (sha256-checked)          → models/fastdepth.onnx
+#   models-manifest.json                                       → ./
+# The wasm package is (re)built when it is missing or older than src/, shaders/ or Cargo.*; the
+# model is fetched (rpg360 setup) when it is not in the cache ($RPG360_MODEL_DIR or
+# ~/.cache/rpg360/models). Nothing else is downloaded.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+
+site=target/www-site
+pkg=target/wasm-pkg
+model_dir=${RPG360_MODEL_DIR:-$HOME/.cache/rpg360/models}
+model=$model_dir/fastdepth.onnx
+
+if [ ! -f "$pkg/rpg360_bg.wasm" ] || [ ! -f "$pkg/rpg360.js" ] ||
+   [ -n "$(find src shaders Cargo.toml Cargo.lock -newer "$pkg/rpg360_bg.wasm" -print -quit 2>/dev/null)" ]; then
+  echo "www_build: building the wasm package (scripts/build_wasm.sh)" >&2
+  bash scripts/build_wasm.sh
+fi
+
+if [ ! -f "$model" ]; then
+  echo "www_build: $model is missing; fetching it (rpg360 setup)" >&2
+  cargo run --locked --quiet -- setup
+fi
+want=$(node -e 'const m=require("./models-manifest.json").models.find(m=>m.id==="fastdepth"); process.stdout.write(m.sha256)')
+got=$(sha256sum "$model" | cut -d' ' -f1)
+if [ "$want" != "$got" ]; then
+  echo "www_build: $model has sha256 $got, but models-manifest.json says $want" >&2
+  exit 1
+fi
+
+rm -rf "$site"
+mkdir -p "$site/pkg" "$site/sample" "$site/models"
+for f in www/*; do
+  case "$(basename "$f")" in README.md|.gitignore) ;; *) cp -r "$f" "$site/";; esac
+done
+cp "$pkg/rpg360.js" "$pkg/rpg360_bg.wasm" "$site/pkg/"
+cp tests/assets/panoramas/da2_a0.png tests/assets/panoramas/LICENSE-DA2-Apache-2.0.txt "$site/sample/"
+cp "$model" "$site/models/fastdepth.onnx"
+cp models-manifest.json "$site/"
+
+# A new build gets a new service-worker cache (the id is a hash of everything the site serves).
+build_id=$(cd "$site" && find . -type f ! -name sw.js -print0 | sort -z | xargs -0 sha256sum | sha256sum | cut -c1-16)
+sed -i "s/BUILD_ID/$build_id/" "$site/sw.js"
+echo "www_build: $site ready (build $build_id, $(du -sh "$site" | cut -f1))" >&2

@@ -1,0 +1,47 @@
+#!/usr/bin/env bash
+# End-to-end test of the browser app: builds the site (scripts/www_build.sh), serves it on a free
+# localhost port, runs tests/e2e/run.mjs in headless Chromium twice (with --enable-unsafe-webgpu,
+# and without it: the CPU path), stops the server. Screenshots, exports and summary.json land in
+# target/e2e/. Installs Chromium (apt) and playwright-core (npm, tests/e2e/node_modules) if missing.
+#   bash scripts/www_test.sh [--mode webgpu|cpu|both]
+set -euo pipefail
+cd "$(dirname "$0")/.."
+mode=both
+if [ "${1:-}" = "--mode" ]; then mode=${2:?--mode needs webgpu, cpu or both}; fi
+
+log() { printf '[www_test] %s\n' "$*" >&2; }
+start=$(date +%s)
+
+command -v node >/dev/null 2>&1 || bash scripts/setup.sh
+if [ ! -x "${CHROMIUM:-/usr/bin/chromium}" ]; then
+  log "apt-get install chromium"
+  apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium
+fi
+
+bash scripts/www_build.sh
+
+if [ ! -f tests/e2e/node_modules/playwright-core/package.json ]; then
+  log "npm install (playwright-core)"
+  (cd tests/e2e && npm install --prefer-offline --no-audit --no-fund --loglevel=error)
+fi
+
+out=target/e2e
+rm -rf "$out"
+mkdir -p "$out"
+node scripts/www_server.mjs target/www-site --port 0 > "$out/server.log" 2>&1 &
+server=$!
+trap 'kill "$server" 2>/dev/null || true; wait "$server" 2>/dev/null || true' EXIT
+url=
+for _ in $(seq 100); do
+  url=$(sed -n 's/^rpg360 app: //p' "$out/server.log")
+  [ -n "$url" ] && break
+  kill -0 "$server" 2>/dev/null || { cat "$out/server.log" >&2; exit 1; }
+  sleep 0.1
+done
+[ -n "$url" ] || { log "the server did not start"; cat "$out/server.log" >&2; exit 1; }
+log "serving target/www-site at $url"
+
+rc=0
+(cd tests/e2e && node run.mjs --url "$url" --site ../../target/www-site --out "../../$out" --mode "$mode") || rc=$?
+log "done in $(( $(date +%s) - start )) s (rc $rc); screenshots and exports in $out/"
+exit $rc

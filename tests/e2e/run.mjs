@@ -1,0 +1,446 @@
+// End-to-end test of the browser app in Debian's headless Chromium (playwright-core).
+//   node run.mjs --url http://127.0.0.1:PORT/ --site ../../target/www-site [--mode webgpu|cpu|both] [--out DIR]
+// Per mode (webgpu: --enable-unsafe-webgpu; cpu: without it) it loads the page, runs FastDepth on a
+// 1024×512 panorama through the file inputs, checks the depth statistics, screenshots every view
+// and checks it is not blank, downloads and parses every export, cancels a run, tries bad inputs
+// (non-image, non-ONNX, 3:1, huge) and checks the page recovers, runs the sample with the bundled
+// (sha256-checked) model, reloads offline (service worker), and asserts that no request left the
+// page's origin. Prints the figures (input → result, point-cloud frame time) and writes
+// OUT/summary.json. Exits non-zero on the first failed check of a mode.
+import fs from 'node:fs';
+import path from 'node:path';
+import http from 'node:http';
+import { chromium } from 'playwright-core';
+import * as png from './png.mjs';
+
+const args = Object.fromEntries(process.argv.slice(2).reduce((acc, a, i, all) => {
+  if (a.startsWith('--')) acc.push([a.slice(2), all[i + 1] && !all[i + 1].startsWith('--') ? all[i + 1] : 'true']);
+  return acc;
+}, []));
+const URL_BASE = args.url ?? 'http://127.0.0.1:8360/';
+const SITE = path.resolve(args.site ?? '../../target/www-site');
+const OUT = path.resolve(args.out ?? 'out');
+const MODES = args.mode === 'both' || !args.mode ? ['webgpu', 'cpu'] : [args.mode];
+const RUN_TIMEOUT = Number(args['run-timeout'] ?? 600) * 1000;
+const CSP = "default-src 'self'; script-src 'self' 'wasm-unsafe-eval'; worker-src 'self'; connect-src 'self'; img-src 'self' blob: data:; style-src 'self'";
+
+fs.mkdirSync(OUT, { recursive: true });
+
+let failures = 0;
+let checks = 0;
+function check(cond, what, detail = '') {
+  checks++;
+  if (cond) console.log(`  ok   ${what}`);
+  else {
+    failures++;
+    console.log(`  FAIL ${what}${detail ? `: ${detail}` : ''}`);
+    throw new Error(`check failed: ${what}`);
+  }
+}
+const log = (...a) => console.log(...a);
+
+// ------------------------------------------------------------------ inputs
+const sample = png.decode(fs.readFileSync(path.join(SITE, 'sample/da2_a0.png')));
+const pano1024 = png.encode(1024, 512, 3, png.resize(sample, 1024, 512).data);
+const pano512 = png.encode(512, 256, 3, png.resize(sample, 512, 256).data);
+const pano3to1 = png.encode(768, 256, 3, png.resize(sample, 768, 256).data);
+const huge = (() => {
+  const w = 6000, h = 3000;
+  const d = new Uint8Array(w * h * 3);
+  for (let y = 0; y < h; y++) d.fill((y * 255) / h, y * w * 3, (y + 1) * w * 3);
+  return png.encode(w, h, 3, d);
+})();
+const modelBytes = fs.readFileSync(path.join(SITE, 'models/fastdepth.onnx'));
+const file = (name, mimeType, buffer) => ({ name, mimeType, buffer: Buffer.from(buffer) });
+
+// ------------------------------------------------------------------ export parsers
+function parsePly(buf) {
+  const end = buf.indexOf('end_header\n');
+  if (end < 0) throw new Error('PLY without end_header');
+  const head = buf.toString('latin1', 0, end);
+  const lines = head.split('\n');
+  if (lines[0] !== 'ply') throw new Error('PLY without the "ply" magic line');
+  const format = lines.find((l) => l.startsWith('format '))?.split(' ')[1];
+  const sizes = { char: 1, uchar: 1, int8: 1, uint8: 1, short: 2, ushort: 2, int16: 2, uint16: 2, int: 4, uint: 4, int32: 4, uint32: 4, float: 4, float32: 4, double: 8, float64: 8 };
+  let vertices = 0, stride = 0, inVertex = false;
+  const props = [];
+  for (const l of lines) {
+    const w = l.trim().split(/\s+/);
+    if (w[0] === 'element') { inVertex = w[1] === 'vertex'; if (inVertex) vertices = Number(w[2]); }
+    else if (w[0] === 'property' && inVertex) { stride += sizes[w[1]] ?? NaN; props.push(w[2]); }
+  }
+  const body = buf.length - (end + 'end_header\n'.length);
+  let first = null;
+  if (format === 'binary_little_endian' && vertices > 0) {
+    const o = end + 'end_header\n'.length;
+    first = [buf.readFloatLE(o), buf.readFloatLE(o + 4), buf.readFloatLE(o + 8)];
+  }
+  return { format, vertices, stride, props, body, first };
+}
+
+function parseGlb(buf) {
+  const magic = buf.toString('latin1', 0, 4);
+  const version = buf.readUInt32LE(4);
+  const length = buf.readUInt32LE(8);
+  const jsonLen = buf.readUInt32LE(12);
+  const jsonType = buf.toString('latin1', 16, 20);
+  const json = JSON.parse(buf.toString('utf8', 20, 20 + jsonLen));
+  let binType = null;
+  if (20 + jsonLen + 8 <= buf.length) binType = buf.readUInt32LE(20 + jsonLen + 4);
+  return { magic, version, length, jsonType, json, binType };
+}
+
+function parseExr(buf) {
+  const magic = buf.readUInt32LE(0);
+  const attrs = {};
+  let p = 8;
+  const cstr = () => { const e = buf.indexOf(0, p); const s = buf.toString('latin1', p, e); p = e + 1; return s; };
+  while (p < buf.length && buf[p] !== 0) {
+    const name = cstr();
+    const type = cstr();
+    const size = buf.readUInt32LE(p);
+    p += 4;
+    const v = buf.subarray(p, p + size);
+    p += size;
+    if (type === 'box2i') attrs[name] = [v.readInt32LE(0), v.readInt32LE(4), v.readInt32LE(8), v.readInt32LE(12)];
+    else if (type === 'chlist') {
+      const chans = [];
+      let q = 0;
+      while (q < v.length && v[q] !== 0) {
+        const e = v.indexOf(0, q);
+        chans.push({ name: v.toString('latin1', q, e), pixelType: v.readInt32LE(e + 1) });
+        q = e + 1 + 16;
+      }
+      attrs[name] = chans;
+    } else if (type === 'compression') attrs[name] = v[0];
+    else attrs[name] = type;
+  }
+  return { magic, attrs };
+}
+
+// ------------------------------------------------------------------ helpers
+function httpHead(url) {
+  return new Promise((resolve, reject) => {
+    http.get(url, (res) => { res.resume(); resolve({ status: res.statusCode, headers: res.headers }); }).on('error', reject);
+  });
+}
+
+async function waitState(page, states, timeout = RUN_TIMEOUT) {
+  await page.waitForFunction((s) => s.includes(document.body.dataset.state), states, { timeout, polling: 50 });
+  return page.evaluate(() => document.body.dataset.state);
+}
+
+async function waitResult(page, afterRunId, timeout = RUN_TIMEOUT) {
+  await page.waitForFunction((prev) => {
+    const s = document.body.dataset.state;
+    return s === 'error' || (s === 'done' && window.rpg360Result && window.rpg360Result.runId > prev);
+  }, afterRunId, { timeout, polling: 50 });
+  const state = await page.evaluate(() => document.body.dataset.state);
+  if (state === 'error') {
+    const msg = await page.locator('#message').textContent();
+    throw new Error(`the page reported an error instead of a result: ${msg}`);
+  }
+  return page.evaluate(() => window.rpg360Result);
+}
+
+const lastRunId = (page) => page.evaluate(() => window.rpg360Result?.runId ?? 0);
+const nextFrames = (page) => page.evaluate(() => new Promise((r) => requestAnimationFrame(() => requestAnimationFrame(r))));
+
+async function shot(page, selector, name) {
+  const buf = await page.locator(selector).screenshot();
+  fs.writeFileSync(path.join(OUT, name), buf);
+  return png.decode(buf);
+}
+
+function pixelDiff(a, b) {
+  if (a.width !== b.width || a.height !== b.height) return Infinity;
+  let s = 0;
+  for (let i = 0; i < a.data.length; i++) s += Math.abs(a.data[i] - b.data[i]);
+  return s / a.data.length;
+}
+
+async function badInput(page, what, { pano, model, code }) {
+  const prev = await page.evaluate(() => document.body.dataset.errors ?? '0');
+  if (model) await page.setInputFiles('#model-input', model);
+  await page.setInputFiles('#pano-input', pano);
+  await page.waitForFunction((p) => (document.body.dataset.errors ?? '0') !== p && document.body.dataset.state === 'error', prev, { timeout: 120_000, polling: 50 });
+  const shown = await page.evaluate(() => {
+    const m = document.getElementById('message');
+    return { text: m.textContent, code: m.dataset.code, visible: !m.hidden && m.getBoundingClientRect().height > 0 };
+  });
+  log(`       ${what} → [${shown.code}] ${shown.text}`);
+  check(shown.visible && shown.text.length > 15, `${what}: a visible message`, JSON.stringify(shown));
+  check(shown.code === code, `${what}: code ${code}`, `got ${shown.code} (before: ${prev})`);
+}
+
+// ------------------------------------------------------------------ one mode
+async function runMode(mode) {
+  log(`\n== mode ${mode}: Chromium ${mode === 'webgpu' ? 'with' : 'without'} --enable-unsafe-webgpu`);
+  const dir = path.join(OUT, mode);
+  fs.mkdirSync(dir, { recursive: true });
+  const figures = { mode };
+  const flags = [
+    '--headless=new', '--no-sandbox', '--disable-dev-shm-usage',
+    '--disable-background-networking', '--disable-component-update', '--disable-sync', '--no-first-run',
+    '--enable-unsafe-swiftshader', '--use-angle=swiftshader',
+  ];
+  if (mode === 'webgpu') flags.push('--enable-unsafe-webgpu');
+  const browser = await chromium.launch({ executablePath: process.env.CHROMIUM ?? '/usr/bin/chromium', headless: true, args: flags });
+  try {
+    const context = await browser.newContext({ acceptDownloads: true, viewport: { width: 1280, height: 1000 }, serviceWorkers: 'allow' });
+    const origin = new URL(URL_BASE).origin;
+    const requests = [];
+    context.on('request', (r) => requests.push({ url: r.url(), t: Date.now() }));
+    const page = await context.newPage();
+    const problems = [];
+    page.on('pageerror', (e) => problems.push(`pageerror: ${e.message}`));
+    page.on('console', (m) => { if (m.type() === 'error') problems.push(`console: ${m.text()}`); });
+    context.on('weberror', (e) => problems.push(`weberror: ${e.error().message}`));
+
+    // Static server facts.
+    const idx = await httpHead(URL_BASE);
+    check(idx.headers['content-security-policy'] === CSP, 'the server sends the CSP header', idx.headers['content-security-policy']);
+    const wasm = await httpHead(new URL('pkg/rpg360_bg.wasm', URL_BASE).href);
+    check(wasm.status === 200 && wasm.headers['content-type'] === 'application/wasm', '.wasm is served as application/wasm', `${wasm.status} ${wasm.headers['content-type']}`);
+    const js = await httpHead(new URL('worker.js', URL_BASE).href);
+    check(/^text\/javascript/.test(js.headers['content-type']), '.js is served as text/javascript', js.headers['content-type']);
+
+    // ---- load
+    const t0 = Date.now();
+    await page.goto(URL_BASE);
+    await waitState(page, ['idle', 'error'], 120_000);
+    figures.loadMs = Date.now() - t0;
+    const engine = await page.locator('#engine').textContent();
+    log(`       ${engine} (loaded in ${figures.loadMs} ms)`);
+    check((await page.evaluate(() => document.body.dataset.state)) === 'idle', 'the engine starts in the worker', engine);
+    const hasGpu = await page.evaluate(() => !!navigator.gpu);
+    figures.navigatorGpu = hasGpu;
+    check(mode === 'webgpu' ? true : !hasGpu, mode === 'cpu' ? 'no navigator.gpu without the flag' : `navigator.gpu ${hasGpu ? 'present' : 'absent'}`);
+    await page.evaluate(() => navigator.serviceWorker.ready); // its install fetches are done before we measure
+    const cspMeta = await page.evaluate(() => document.querySelector('meta[http-equiv="Content-Security-Policy"]')?.content);
+    check(cspMeta === CSP, 'index.html carries the CSP meta tag');
+
+    // ---- the main run: 1024×512, FastDepth from the file input
+    await page.setInputFiles('#model-input', file('fastdepth.onnx', 'application/octet-stream', modelBytes));
+    let before = await lastRunId(page);
+    const nReq = requests.length;
+    const tIn = Date.now();
+    await page.setInputFiles('#pano-input', file('pano1024.png', 'image/png', pano1024));
+    const res = await waitResult(page, before);
+    figures.inputToResultMs = Date.now() - tIn;
+    figures.pageElapsedMs = res.elapsedMs;
+    figures.backend = res.backend;
+    figures.backendReason = res.backendReason;
+    figures.timings = res.timings;
+    const during = requests.slice(nReq);
+    log(`       result ${res.width}×${res.height} in ${figures.inputToResultMs} ms (page: ${res.elapsedMs.toFixed(0)} ms), backend ${res.backend}: ${res.backendReason}`);
+    log(`       depth min ${res.min.toFixed(3)} median ${res.median.toFixed(3)} max ${res.max.toFixed(3)} m; timings ${JSON.stringify(res.timings)}`);
+    check(during.length === 0, 'no network request at all while processing (model and panorama from files)', during.map((r) => r.url).join(', '));
+    check(res.width === 1024 && res.height === 512, 'result is 1024×512');
+    check([res.min, res.median, res.max].every(Number.isFinite) && res.min > 0, 'depth statistics are finite and positive');
+    check(res.median > 0.3 && res.median < 10, '0.3 m < median depth < 10 m', String(res.median));
+    check(res.min <= res.median && res.median <= res.max && res.max < 1000, 'min ≤ median ≤ max < 1000 m');
+    check(res.validPixels > 0.9 * 1024 * 512, 'more than 90 % of the pixels have depth', String(res.validPixels));
+    check(res.backend === 'cpu' || res.backend === 'webgpu', `backend reported: ${res.backend}`);
+    check(typeof res.backendReason === 'string' && res.backendReason.length > 5, 'the page shows why that backend ran', res.backendReason);
+    if (mode === 'cpu') check(res.backend === 'cpu', 'without WebGPU the CPU solver ran');
+    const info = await page.evaluate(() => document.getElementById('engine').textContent);
+    if (mode === 'webgpu' && /WebGPU available/.test(info)) check(res.backend === 'webgpu', 'backendInfo says WebGPU is available, and auto picked it');
+    const t = res.timings ?? {};
+    check(['decode', 'split', 'inference', 'prepare', 'align', 'solve', 'total'].every((k) => Number.isFinite(t[k]) && t[k] >= 0), 'timings() has every stage');
+    const pr = res.progress;
+    check(['decode', 'split', 'inference', 'prepare', 'align', 'solve'].every((k) => pr[k]?.calls > 0), 'progress reported for every stage', Object.keys(pr).join(','));
+    check(pr.inference.done === 6 && pr.inference.total === 6, 'inference progress counts 6 faces', JSON.stringify(pr.inference));
+    check(pr.solve.levels.length >= 2 && pr.solve.total > 0, 'solve progress per level with its iteration count', JSON.stringify(pr.solve));
+    check(res.before && Number.isFinite(res.before.median), 'before-alignment depth (mergedDepthM) is available');
+    const bodyText = await page.locator('#backend-ran').textContent();
+    check(bodyText.includes(res.backendReason), 'backend and reason are on the page');
+    const timingRows = await page.locator('#timings tr').count();
+    check(timingRows >= 7, 'timings table shown', String(timingRows));
+
+    // ---- views
+    const views = {};
+    for (const v of ['input', 'depth', 'normals', 'confidence', 'cloud']) {
+      await page.click(`#tabs button[data-view="${v}"]`);
+      await nextFrames(page);
+      const img = await shot(page, v === 'cloud' ? '#view3d' : '#view2d', `${mode}-${v}.png`);
+      const s = png.variety(img);
+      views[v] = img;
+      check(s.std > 8 && s.colours > 64, `view ${v} is not blank`, `std ${s.std.toFixed(1)}, ${s.colours} colours`);
+      if (v === 'depth') {
+        const legend = await page.locator('#legend').isVisible();
+        const ticks = await page.locator('#legend-ticks').textContent();
+        check(legend && / m/.test(ticks), 'depth legend in metres', ticks);
+      }
+    }
+    // look-around view and the depth-coloured cloud
+    await page.selectOption('#cam-mode', 'look');
+    await nextFrames(page);
+    const look = await shot(page, '#view3d', `${mode}-cloud-look.png`);
+    check(png.variety(look).std > 8, 'look-around view is not blank');
+    check(pixelDiff(look, views.cloud) > 2, 'look-around differs from orbit');
+    await page.selectOption('#cloud-colour', 'depth');
+    await nextFrames(page);
+    const lookDepth = await shot(page, '#view3d', `${mode}-cloud-look-depth.png`);
+    check(pixelDiff(look, lookDepth) > 2, 'depth-coloured cloud differs from the photo-coloured one');
+    // frame time at ≥ 512k points
+    const bench = await page.evaluate(() => window.rpg360Viewer.benchmark(30));
+    figures.frame = bench;
+    log(`       point cloud: ${bench.points} points, ${bench.msPerFrame.toFixed(1)} ms per frame at ${bench.canvas.join('×')} (30 frames, turning)`);
+    check(bench.points >= 512 * 1024, 'the point cloud has ≥ 512k points', String(bench.points));
+    check(Number.isFinite(bench.msPerFrame) && bench.msPerFrame > 0, 'frame time measured');
+    // an idle view draws nothing (redraw only on change)
+    const f0 = await page.evaluate(() => window.rpg360Viewer.frames);
+    await page.waitForTimeout(300);
+    const f1 = await page.evaluate(() => window.rpg360Viewer.frames);
+    check(f1 - f0 <= 1, 'an unchanged view is not redrawn', `${f1 - f0} frames in 300 ms`);
+    // orbit drag changes the picture
+    await page.selectOption('#cam-mode', 'orbit');
+    await nextFrames(page);
+    const o1 = await shot(page, '#view3d', `${mode}-cloud-orbit-depth.png`);
+    const box = await page.locator('#view3d').boundingBox();
+    await page.mouse.move(box.x + box.width / 2, box.y + box.height / 2);
+    await page.mouse.down();
+    await page.mouse.move(box.x + box.width / 2 + 200, box.y + box.height / 2 + 40, { steps: 5 });
+    await page.mouse.up();
+    await nextFrames(page);
+    const o2 = await shot(page, '#view3d', `${mode}-cloud-orbit-dragged.png`);
+    check(pixelDiff(o1, o2) > 2, 'dragging turns the orbit view');
+    await page.selectOption('#cloud-colour', 'rgb');
+    // before/after alignment toggle on the depth view
+    await page.click('#tabs button[data-view="depth"]');
+    await nextFrames(page);
+    await page.check('#before');
+    await nextFrames(page);
+    const beforeImg = await shot(page, '#view2d', `${mode}-depth-before.png`);
+    check(pixelDiff(beforeImg, views.depth) > 0.5, 'the before-alignment depth view differs from the result', pixelDiff(beforeImg, views.depth).toFixed(2));
+    await page.uncheck('#before');
+
+    // ---- exports
+    const files = {};
+    for (const kind of ['depthPng16', 'depthExr', 'normalsPng', 'pointsPly', 'sceneGlb']) {
+      const [dl] = await Promise.all([page.waitForEvent('download', { timeout: 120_000 }), page.click(`button[data-export="${kind}"]`)]);
+      const buf = fs.readFileSync(await dl.path());
+      fs.writeFileSync(path.join(dir, dl.suggestedFilename()), buf);
+      files[kind] = { name: dl.suggestedFilename(), bytes: buf.length };
+      if (kind === 'depthPng16') {
+        const h = png.header(buf);
+        check(h.bitDepth === 16 && h.width === 1024 && h.height === 512, 'PNG16: signature, IHDR 16-bit 1024×512', JSON.stringify(h));
+        const d = png.decode(buf);
+        const vals = Array.from(d.data).filter((x) => x > 0).sort((a, b) => a - b);
+        const medMm = vals[Math.floor((vals.length - 1) / 2)];
+        check(Math.abs(medMm / 1000 - res.median) < 0.02 * res.median + 0.002, 'PNG16 median (mm) matches the page', `${medMm} mm vs ${res.median} m`);
+      } else if (kind === 'depthExr') {
+        const e = parseExr(buf);
+        check(e.magic === 0x01312f76, 'EXR magic 0x762f3101', e.magic.toString(16));
+        const dw = e.attrs.dataWindow;
+        check(dw && dw[2] - dw[0] + 1 === 1024 && dw[3] - dw[1] + 1 === 512, 'EXR dataWindow 1024×512', JSON.stringify(dw));
+        check(Array.isArray(e.attrs.channels) && e.attrs.channels.length >= 1, 'EXR has channels', JSON.stringify(e.attrs.channels));
+      } else if (kind === 'normalsPng') {
+        const h = png.header(buf);
+        check(h.width === 1024 && h.height === 512 && h.bitDepth === 8, 'normals PNG: 8-bit 1024×512', JSON.stringify(h));
+        check(png.variety(png.decode(buf)).std > 8, 'normals PNG is not blank');
+      } else if (kind === 'pointsPly') {
+        const p = parsePly(buf);
+        check(p.format === 'binary_little_endian' || p.format === 'ascii', 'PLY header', p.format);
+        check(p.vertices > 0.9 * 1024 * 512 && p.vertices <= 1024 * 512, 'PLY vertex count ≈ the valid pixels', String(p.vertices));
+        if (p.format === 'binary_little_endian') {
+          check(p.body === p.vertices * p.stride, 'PLY body size = vertices × stride', `${p.body} vs ${p.vertices}×${p.stride}`);
+          check(p.first.every(Number.isFinite), 'PLY first vertex is finite', JSON.stringify(p.first));
+        }
+      } else if (kind === 'sceneGlb') {
+        const g = parseGlb(buf);
+        check(g.magic === 'glTF' && g.version === 2 && g.length === buf.length, 'GLB magic glTF, version 2, length', JSON.stringify({ m: g.magic, v: g.version, l: g.length, n: buf.length }));
+        check(g.jsonType === 'JSON' && g.json.asset?.version === '2.0' && g.json.meshes?.length > 0, 'GLB JSON chunk with a mesh');
+      }
+    }
+    figures.exports = files;
+
+    // ---- cancel
+    before = await lastRunId(page);
+    await page.setInputFiles('#pano-input', file('pano1024.png', 'image/png', pano1024));
+    await page.waitForFunction(() => [...document.querySelectorAll('#stages li.active')].some((li) => ['prepare', 'align', 'solve'].includes(li.dataset.stage)), null, { timeout: RUN_TIMEOUT, polling: 20 });
+    const tCancel = Date.now();
+    await page.click('#cancel');
+    await page.waitForFunction(() => document.getElementById('message').dataset.code === 'CANCELLED', null, { timeout: 60_000, polling: 20 });
+    figures.cancelMs = Date.now() - tCancel;
+    check(true, `cancel is honoured (${figures.cancelMs} ms)`);
+    check((await lastRunId(page)) === before, 'a cancelled run gives no result');
+
+    // ---- bad input; the page keeps working
+    await badInput(page, 'a text file as panorama', { pano: file('notes.txt', 'text/plain', Buffer.from('this is not an image\n'.repeat(50))), code: 'BAD_IMAGE' });
+    await badInput(page, 'a 3:1 image', { pano: file('wide.png', 'image/png', pano3to1), code: 'BAD_ASPECT' });
+    await badInput(page, 'a 6000×3000 panorama', { pano: file('huge.png', 'image/png', huge), code: 'TOO_LARGE' });
+    await badInput(page, 'a text file as model', {
+      model: file('garbage.onnx', 'application/octet-stream', Buffer.from('not an onnx model at all\n'.repeat(100))),
+      pano: file('pano512.png', 'image/png', pano512), code: 'BAD_MODEL',
+    });
+    await page.setInputFiles('#model-input', file('fastdepth.onnx', 'application/octet-stream', modelBytes));
+    before = await lastRunId(page);
+    await page.setInputFiles('#pano-input', file('pano512.png', 'image/png', pano512));
+    const again = await waitResult(page, before);
+    check(again.width === 512 && again.median > 0.3 && again.median < 10, 'after the bad inputs the next try works (512×256)', JSON.stringify({ w: again.width, m: again.median }));
+    const msgHidden = await page.locator('#message').isHidden();
+    check(msgHidden, 'the error message is cleared by a good run');
+
+    // ---- the sample with the bundled model (sha256-checked fetch)
+    await page.check('input[name=model][value=bundled]');
+    before = await lastRunId(page);
+    const nReq2 = requests.length;
+    const tS = Date.now();
+    await page.click('#sample');
+    const s = await waitResult(page, before);
+    figures.sampleMs = Date.now() - tS;
+    const fetched = requests.slice(nReq2).map((r) => new URL(r.url).pathname);
+    log(`       sample ${s.width}×${s.height} with the bundled model in ${figures.sampleMs} ms; fetched ${fetched.join(', ')}`);
+    check(s.width === 1092 && s.median > 0.3 && s.median < 10, 'sample panorama with the bundled FastDepth');
+    check(fetched.includes('/models/fastdepth.onnx') && fetched.includes('/sample/da2_a0.png'), 'the bundled model and the sample are fetched when asked');
+
+    // ---- offline second visit (service worker)
+    await page.evaluate(() => navigator.serviceWorker.ready);
+    await page.waitForFunction(() => !!navigator.serviceWorker.controller, null, { timeout: 30_000 });
+    await context.setOffline(true);
+    await page.reload();
+    await waitState(page, ['idle', 'error'], 120_000);
+    check((await page.evaluate(() => document.body.dataset.state)) === 'idle', 'offline reload: the app and the engine come from the service worker cache');
+    await page.check('input[name=model][value=bundled]');
+    before = await lastRunId(page);
+    await page.click('#sample');
+    const off = await waitResult(page, before);
+    check(off.width === 1092 && off.median > 0.3, 'offline: the sample runs with the cached bundled model');
+    await context.setOffline(false);
+
+    // ---- privacy: every request stayed on the page's origin
+    const foreign = requests.filter((r) => {
+      if (r.url.startsWith('data:')) return false;
+      try { return new URL(r.url).origin !== origin; } catch { return true; }
+    });
+    check(foreign.length === 0, `no request left ${origin} (${requests.length} requests)`, foreign.map((r) => r.url).join(', '));
+    check(problems.length === 0, 'no page errors, CSP violations or console errors', problems.join(' | '));
+    figures.requests = requests.length;
+    await context.close();
+  } finally {
+    await browser.close();
+  }
+  return figures;
+}
+
+const summary = { url: URL_BASE, modes: {} };
+let ok = true;
+for (const mode of MODES) {
+  try {
+    summary.modes[mode] = await runMode(mode);
+  } catch (e) {
+    ok = false;
+    summary.modes[mode] = { error: e.message };
+    console.log(`  ERROR in mode ${mode}: ${e.stack ?? e}`);
+  }
+}
+fs.writeFileSync(path.join(OUT, 'summary.json'), JSON.stringify(summary, null, 2));
+log('\n== figures');
+for (const [mode, f] of Object.entries(summary.modes)) {
+  if (f.error) { log(`  ${mode}: failed (${f.error})`); continue; }
+  log(`  ${mode}: input → result at 1024×512 with FastDepth ${f.inputToResultMs} ms (backend ${f.backend}; stages ${JSON.stringify(f.timings)}); point cloud ${f.frame.points} points ${f.frame.msPerFrame.toFixed(1)} ms/frame at ${f.frame.canvas.join('×')}; sample with the bundled model ${f.sampleMs} ms`);
+}
+log(`\n${checks} checks, ${failures} failed${ok ? '' : ' (a mode stopped at its first failure)'}`);
+process.exit(ok ? 0 : 1);

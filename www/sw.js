@@ -1,0 +1,35 @@
+// Service worker: caches the app shell and the engine (wasm) at install so that a second visit
+// works offline; the sample panorama and the bundled model are cached the first time the user
+// fetches them. Only same-origin GET requests are handled; nothing is ever sent elsewhere.
+// www_build.sh replaces BUILD_ID with a hash of the site so that a new build gets a new cache.
+const CACHE = 'rpg360-BUILD_ID';
+const SHELL = [
+  './', 'index.html', 'style.css', 'main.js', 'worker.js', 'viewer.js', 'colormap.js',
+  'manifest.webmanifest', 'icon.svg', 'models-manifest.json', 'pkg/rpg360.js', 'pkg/rpg360_bg.wasm',
+];
+
+self.addEventListener('install', (ev) => {
+  ev.waitUntil(caches.open(CACHE).then((c) => c.addAll(SHELL)).then(() => self.skipWaiting()));
+});
+
+self.addEventListener('activate', (ev) => {
+  ev.waitUntil((async () => {
+    for (const key of await caches.keys()) if (key.startsWith('rpg360-') && key !== CACHE) await caches.delete(key);
+    await self.clients.claim();
+  })());
+});
+
+self.addEventListener('fetch', (ev) => {
+  const req = ev.request;
+  const url = new URL(req.url);
+  if (req.method !== 'GET' || url.origin !== self.location.origin) return;
+  ev.respondWith((async () => {
+    const cache = await caches.open(CACHE);
+    const hit = await cache.match(req, { ignoreSearch: true });
+    if (hit) return hit;
+    const res = await fetch(req);
+    // Cache what the user asked for (sample, model) for the next offline visit.
+    if (res.ok && res.type === 'basic') cache.put(req, res.clone());
+    return res;
+  })());
+});
