@@ -1,0 +1,31 @@
+// rpg360 for browsers, module workers and bundlers (Vite, webpack, Rollup, esbuild).
+// Node gets ./node.js instead (package.json "exports" → "node").
+import { configureEntry, initWith } from './core.js';
+
+/**
+ * Loads the wasm module. Without an argument it fetches `rpg360_bg.wasm` next to this file
+ * (bundlers see the `new URL(…, import.meta.url)` and ship the file). Pass a URL, a Response,
+ * the bytes or a compiled WebAssembly.Module to load it from elsewhere. Safe to call often.
+ */
+export function init(input) {
+  return initWith(input !== undefined ? input : new URL('./rpg360_bg.wasm', import.meta.url));
+}
+
+configureEntry({ init: () => init() });
+
+export default init;
+export {
+  RPG360Error,
+  estimateDepth,
+  refineFaces,
+  toPLY,
+  toGLB,
+  toPNG16,
+  toEXR,
+  toNormalsPNG,
+  backendInfo,
+  version,
+  synthRoom,
+  loadModel,
+  listModels,
+} from './core.js';

@@ -1,0 +1,41 @@
+#!/usr/bin/env bash
+# Assembles the npm package `rpg360` in target/npm-pkg/ from the wasm-pack build
+# (target/wasm-pkg/, made by scripts/build_wasm.sh) and npm/ (the JS wrapper, its types, README,
+# licences), packs it with `npm pack` and prints the packed and unpacked size.
+#   bash scripts/npm_pack.sh            → target/npm-pkg/rpg360-<version>.tgz (path on stdout)
+# The wasm is rebuilt first when target/wasm-pkg is missing or older than src/, shaders/ or
+# Cargo.*; RPG360_WASM_PKG=DIR takes a ready wasm-pack output instead and never builds.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+log() { printf '[npm_pack] %s\n' "$*" >&2; }
+
+wasm_pkg=${RPG360_WASM_PKG:-target/wasm-pkg}
+if [ -z "${RPG360_WASM_PKG:-}" ]; then
+  stale=
+  if [ ! -f "$wasm_pkg/rpg360_bg.wasm" ]; then
+    stale="missing"
+  elif [ -n "$(find src shaders Cargo.toml Cargo.lock -newer "$wasm_pkg/rpg360_bg.wasm" -type f -print -quit 2>/dev/null)" ]; then
+    stale="older than the sources"
+  fi
+  if [ -n "$stale" ]; then
+    log "$wasm_pkg is $stale: bash scripts/build_wasm.sh"
+    bash scripts/build_wasm.sh
+  fi
+fi
+for f in rpg360.js rpg360.d.ts rpg360_bg.wasm; do
+  [ -f "$wasm_pkg/$f" ] || { log "$wasm_pkg/$f is missing (run bash scripts/build_wasm.sh)"; exit 1; }
+done
+
+out=target/npm-pkg
+rm -rf "$out"
+mkdir -p "$out"
+cp "$wasm_pkg/rpg360.js" "$wasm_pkg/rpg360.d.ts" "$wasm_pkg/rpg360_bg.wasm" "$out/"
+cp npm/index.js npm/node.js npm/core.js npm/index.d.ts npm/README.md npm/LICENSE-MIT npm/LICENSE-APACHE "$out/"
+node npm/tools/assemble.mjs "$out"
+
+json=$(cd "$out" && npm pack --json --silent 2>/dev/null)
+file=$(node -e 'const [p]=JSON.parse(process.argv[1]); const mb=(n)=>(n/1048576).toFixed(2)+" MiB";
+  console.error(`[npm_pack] ${p.filename}: ${p.entryCount} files, packed ${mb(p.size)} (${p.size} B), unpacked ${mb(p.unpackedSize)} (${p.unpackedSize} B)`);
+  for (const f of p.files) console.error(`[npm_pack]   ${String(f.size).padStart(10)}  ${f.path}`);
+  console.log(p.filename)' "$json")
+echo "$(pwd)/$out/$file"
