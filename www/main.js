@@ -4,7 +4,7 @@
 // site. Test hooks: document.body.dataset.state (loading | idle | running | done | error) and
 // window.rpg360Result (depth statistics of the last result); window.rpg360Viewer (the point cloud).
 import { colourise, lut, niceTicks } from './colormap.js';
-import { PointCloudViewer } from './viewer.js';
+import { benchmarkWebGPUOffscreen, createViewer } from './viewer.js';
 
 const $ = (id) => document.getElementById(id);
 const el = {
@@ -22,6 +22,7 @@ const STAGES = [
   ['decode', 'Decode'], ['split', 'Cube faces'], ['inference', 'Inference'], ['prepare', 'Merge + graph'],
   ['align', 'Face alignment'], ['solve', 'Optimisation'],
 ];
+const CLOUD_HELP = 'Drag to turn, wheel to zoom (orbit) or change the field of view (look around), arrow keys turn, double-click resets.';
 const MAX_FILE_BYTES = 256 * 1024 * 1024;
 
 const state = {
@@ -494,23 +495,25 @@ function drawLegend() {
 }
 
 function showCloud() {
-  if (state.viewerError) { showMessage(state.viewerError, 'WEBGL'); return; }
-  if (!state.viewer) {
-    try {
-      state.viewer = new PointCloudViewer(el.view3d);
-      window.rpg360Viewer = state.viewer;
-      state.viewer.setColourMap(el.cmap.value);
-      state.viewer.setPointSize(Number(el.pointSize.value));
-      state.viewer.setCamera(el.camMode.value);
-      state.viewer.setCutCeiling($('cut-ceiling').checked);
-    } catch (e) {
-      state.viewerError = e.message;
-      showMessage(e.message, 'WEBGL');
-      return;
-    }
-    uploadCloud();
-  }
-  state.viewer.requestRender();
+  if (state.viewerError) { showMessage(state.viewerError, 'VIEWER'); return; }
+  if (state.viewer) { state.viewer.requestRender(); return; }
+  if (state.viewerStarting) return;
+  // WebGPU where available (?renderer=webgl2 forces WebGL2), WebGL2 otherwise.
+  const prefer = new URLSearchParams(location.search).get('renderer') ?? 'auto';
+  state.viewerStarting = createViewer(el.view3d, prefer).then((v) => {
+    state.viewer = v;
+    el.view3d = v.canvas; // a fresh element if WebGPU had to give the canvas up
+    window.rpg360Viewer = v;
+    v.setColourMap(el.cmap.value);
+    v.setPointSize(Number(el.pointSize.value));
+    v.setCamera(el.camMode.value);
+    v.setCutCeiling($('cut-ceiling').checked);
+    el.cloudHelp.textContent = `${v.renderer === 'webgpu' ? 'WebGPU' : 'WebGL2'} renderer (${v.why}). ` + CLOUD_HELP;
+    if (state.result) uploadCloud();
+  }, (e) => {
+    state.viewerError = `The point cloud cannot be drawn: ${e.message}`;
+    showMessage(state.viewerError, 'VIEWER');
+  }).finally(() => { state.viewerStarting = null; });
 }
 
 function uploadCloud() {
@@ -519,6 +522,13 @@ function uploadCloud() {
   state.viewer.setColourMode(el.cloudColour.value, depthRange());
   state.viewer.resetView();
 }
+
+/** Test hook: frame time of the WebGPU renderer offscreen with the current result (or null). */
+window.rpg360BenchWebGPU = (frames = 3) => {
+  const r = state.result;
+  if (!r) return Promise.reject(new Error('no result yet'));
+  return benchmarkWebGPUOffscreen(r.width, r.height, currentDepth(), r.rgba, r.stats.median, frames);
+};
 
 // ---------------------------------------------------------------- exports
 const EXPORTS = {

@@ -213,9 +213,9 @@ async function runMode(mode) {
     const engine = await page.locator('#engine').textContent();
     log(`       ${engine} (loaded in ${figures.loadMs} ms)`);
     check((await page.evaluate(() => document.body.dataset.state)) === 'idle', 'the engine starts in the worker', engine);
-    const hasGpu = await page.evaluate(() => !!navigator.gpu);
-    figures.navigatorGpu = hasGpu;
-    check(mode === 'webgpu' ? true : !hasGpu, mode === 'cpu' ? 'no navigator.gpu without the flag' : `navigator.gpu ${hasGpu ? 'present' : 'absent'}`);
+    const hasGpu = await page.evaluate(async () => !!(navigator.gpu && (await navigator.gpu.requestAdapter())));
+    figures.webgpuAdapter = hasGpu;
+    check(mode === 'webgpu' ? true : !hasGpu, mode === 'cpu' ? 'no WebGPU adapter without the flag' : `WebGPU adapter ${hasGpu ? 'present' : 'absent'}`);
     await page.evaluate(() => navigator.serviceWorker.ready); // its install fetches are done before we measure
     const cspMeta = await page.evaluate(() => document.querySelector('meta[http-equiv="Content-Security-Policy"]')?.content);
     check(cspMeta === CSP, 'index.html carries the CSP meta tag');
@@ -262,6 +262,7 @@ async function runMode(mode) {
     const views = {};
     for (const v of ['input', 'depth', 'normals', 'confidence', 'cloud']) {
       await page.click(`#tabs button[data-view="${v}"]`);
+      if (v === 'cloud') await page.waitForFunction(() => window.rpg360Viewer?.frames > 0, null, { timeout: 60_000 });
       await nextFrames(page);
       const img = await shot(page, v === 'cloud' ? '#view3d' : '#view2d', `${mode}-${v}.png`);
       const s = png.variety(img);
@@ -284,9 +285,19 @@ async function runMode(mode) {
     const lookDepth = await shot(page, '#view3d', `${mode}-cloud-look-depth.png`);
     check(pixelDiff(look, lookDepth) > 2, 'depth-coloured cloud differs from the photo-coloured one');
     // frame time at ≥ 512k points
-    const bench = await page.evaluate(() => window.rpg360Viewer.benchmark(30));
+    const bench = await page.evaluate(() => window.rpg360Viewer.benchmark(20));
     figures.frame = bench;
-    log(`       point cloud: ${bench.points} points, ${bench.msPerFrame.toFixed(1)} ms per frame at ${bench.canvas.join('×')} (30 frames, turning)`);
+    const why = await page.evaluate(() => window.rpg360Viewer.why);
+    log(`       point cloud (${bench.renderer}: ${why}): ${bench.points} points, ${bench.msPerFrame.toFixed(1)} ms per frame at ${bench.canvas.join('×')} (20 frames, turning)`);
+    if (mode === 'cpu') check(bench.renderer === 'webgl2', 'without WebGPU the point cloud uses WebGL2');
+    if (mode === 'webgpu' && hasGpu) {
+      // Headless SwiftShader cannot present WebGPU to a canvas, so the visible view may be WebGL2;
+      // the WebGPU renderer is still drawn and timed offscreen.
+      const g = await page.evaluate(() => window.rpg360BenchWebGPU(2));
+      figures.frameWebGPUOffscreen = g;
+      log(`       point cloud, WebGPU renderer offscreen: ${g.points} points, ${g.msPerFrame.toFixed(1)} ms per frame at ${g.canvas.join('×')} (2 frames)`);
+      check(g.renderer === 'webgpu' && g.points >= 512 * 1024 && g.msPerFrame > 0, 'the WebGPU renderer draws ≥ 512k points');
+    }
     check(bench.points >= 512 * 1024, 'the point cloud has ≥ 512k points', String(bench.points));
     check(Number.isFinite(bench.msPerFrame) && bench.msPerFrame > 0, 'frame time measured');
     // an idle view draws nothing (redraw only on change)
@@ -404,9 +415,11 @@ async function runMode(mode) {
     await waitState(page, ['idle', 'error'], 120_000);
     check((await page.evaluate(() => document.body.dataset.state)) === 'idle', 'offline reload: the app and the engine come from the service worker cache');
     await page.check('input[name=model][value=bundled]');
+    await page.selectOption('#method', 'naive'); // the solver ran above; this checks the cached files
     before = await lastRunId(page);
     await page.click('#sample');
     const off = await waitResult(page, before);
+    check(off.method === 'naive', 'the method choice reaches the engine', off.method);
     check(off.width === 1092 && off.median > 0.3, 'offline: the sample runs with the cached bundled model');
     await context.setOffline(false);
 
