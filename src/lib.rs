@@ -11,9 +11,12 @@
 // Index loops are the clearest form of the numeric kernels (and mirror the WGSL ones).
 #![allow(clippy::needless_range_loop, clippy::too_many_arguments)]
 
+pub mod backend;
 pub mod error;
 pub mod export;
 pub mod geometry;
+#[cfg(feature = "gpu")]
+pub mod gpu;
 pub mod io;
 pub mod metrics;
 #[cfg(feature = "onnx")]
@@ -21,6 +24,7 @@ pub mod model;
 pub mod optim;
 #[cfg(feature = "onnx")]
 pub mod pipeline;
+pub mod progress;
 pub mod synth;
 
 #[cfg(target_arch = "wasm32")]

@@ -3,16 +3,9 @@
 
 use crate::geometry::{faces_from_erp_colour, FaceSet, Image};
 use crate::model::{DepthModel, ModelError, OutputMeaning};
-use crate::optim::{refine, FacePredictions, Method, RefineParams, RefineResult};
-
-/// Progress of [`run_pipeline`].
-#[derive(Clone, Debug)]
-pub enum PipelineProgress {
-    /// Face `index` (0..6) has been predicted.
-    Face { index: usize },
-    /// The solver reports.
-    Solve(crate::optim::cpu::Progress),
-}
+use crate::optim::cpu::{CpuSolver, Solver};
+use crate::optim::{refine_with, FacePredictions, Method, RefineParams, RefineResult, SolveError};
+use crate::progress::{run_ready, ProgressSink, Stage};
 
 /// Everything the pipeline produced.
 #[derive(Clone, Debug)]
@@ -27,18 +20,47 @@ pub struct PipelineOutput {
     pub relative: bool,
     /// Seconds spent in the model.
     pub inference_seconds: f64,
+    /// Seconds spent splitting the panorama into faces.
+    pub split_seconds: f64,
 }
 
-/// Runs the model on the six faces of `rgb` and refines the result.
+/// Runs the model on the six faces of `rgb` and refines the result with the CPU solver, on this
+/// thread (the closure sink never waits).
 pub fn run_pipeline(
     rgb: &Image<[f32; 3]>,
     model: &DepthModel,
     face_size: usize,
     method: Method,
     params: &RefineParams,
-    progress: &mut dyn FnMut(PipelineProgress),
+    progress: &mut dyn FnMut(Stage),
 ) -> Result<PipelineOutput, crate::Error> {
+    run_ready(run_pipeline_with(&CpuSolver, rgb, model, face_size, method, params, progress)).unwrap_or(Err(
+        SolveError::BadParameter { name: "solver", value: 0.0, why: "an asynchronous solver needs run_pipeline_with" }
+            .into(),
+    ))
+}
+
+/// Runs the model on the six faces of `rgb` and refines the result with `solver`, reporting
+/// every stage to `progress` (which may cancel).
+pub async fn run_pipeline_with<S: Solver, P: ProgressSink + ?Sized>(
+    solver: &S,
+    rgb: &Image<[f32; 3]>,
+    model: &DepthModel,
+    face_size: usize,
+    method: Method,
+    params: &RefineParams,
+    progress: &mut P,
+) -> Result<PipelineOutput, crate::Error> {
+    let cancelled = || crate::Error::Solve(SolveError::Cancelled);
+    if progress.report(Stage::Split).await.is_break() {
+        return Err(cancelled());
+    }
+    let t_split = web_time::Instant::now();
     let face_rgb = faces_from_erp_colour(rgb, face_size)?;
+    let split_seconds = t_split.elapsed().as_secs_f64();
+    if progress.report(Stage::Inference { done: 0, total: 6 }).await.is_break() {
+        return Err(cancelled());
+    }
     let t0 = web_time::Instant::now();
     let mut depth = Vec::with_capacity(6);
     let mut normals = Vec::with_capacity(6);
@@ -51,7 +73,9 @@ pub fn run_pipeline(
         })?;
         depth.push(p.z_depth);
         normals.push(p.normals_cam);
-        progress(PipelineProgress::Face { index });
+        if progress.report(Stage::Inference { done: index + 1, total: 6 }).await.is_break() {
+            return Err(cancelled());
+        }
     }
     let inference_seconds = t0.elapsed().as_secs_f64();
     let relative = model.spec().meaning == OutputMeaning::RelativeDepth;
@@ -76,6 +100,6 @@ pub fn run_pipeline(
         None
     };
     let faces = FacePredictions { z_depth_m, normals_cam };
-    let refined = refine(rgb, &faces, method, params, &mut |p| progress(PipelineProgress::Solve(p)))?;
-    Ok(PipelineOutput { refined, faces, face_rgb, relative, inference_seconds })
+    let refined = refine_with(solver, rgb, &faces, method, params, progress).await?;
+    Ok(PipelineOutput { refined, faces, face_rgb, relative, inference_seconds, split_seconds })
 }

@@ -268,7 +268,7 @@ fn refine_cli_reports_bad_input() {
     assert!(fails(&["refine", "--rgb", s(&rgb), "--faces", s(&faces), "--out", s(&out), "--method", "magic"])
         .contains("magic"));
     assert!(fails(&["refine", "--rgb", s(&rgb), "--faces", s(&faces), "--out", s(&out), "--backend", "tpu"])
-        .contains("--backend tpu"));
+        .contains("unknown backend 'tpu'"));
     // Bad parameter values are named.
     let e = fails(&["refine", "--rgb", s(&rgb), "--faces", s(&faces), "--out", s(&out), "--window", "4"]);
     assert!(e.contains("window = 4"), "{e}");

@@ -3,9 +3,10 @@
 use std::path::{Path, PathBuf};
 
 use clap::Args;
+use rpg360::backend::{BackendChoice, SolverBackend};
 use rpg360::geometry::{FaceSet, Image};
 use rpg360::io as rio;
-use rpg360::optim::{refine, FacePredictions, Method, RefineParams};
+use rpg360::optim::{refine_with, FacePredictions, Method, RefineParams};
 
 use super::{in_file, make_dir, read, write, CliError, CliResult};
 
@@ -42,7 +43,8 @@ pub struct SolverArgs {
     /// naive (merge only), seam (robust face alignment) or rpg360 (alignment + graph optimisation).
     #[arg(long, default_value = "rpg360")]
     pub method: Method,
-    /// Solver backend: cpu (the GPU backend comes with its own issue; auto picks cpu until then).
+    /// Solver backend: auto (a hardware GPU when one exists and the problem fits, else the CPU),
+    /// gpu (the wgpu solver, or an error), cpu.
     #[arg(long, default_value = "cpu")]
     backend: String,
     /// Valid depth range, lower end (metres).
@@ -103,13 +105,18 @@ pub struct SolverArgs {
 }
 
 impl SolverArgs {
-    /// Only the CPU solver exists in this build.
-    pub fn check_backend(&self) -> CliResult<()> {
-        match self.backend.as_str() {
-            "cpu" | "auto" => Ok(()),
-            "gpu" => Err(CliError::Usage("--backend gpu: this build has no GPU solver yet; use --backend cpu".into())),
-            other => Err(CliError::Usage(format!("--backend {other}: use cpu, gpu or auto"))),
+    /// The backend choice (checked before any file is read).
+    pub fn backend_choice(&self) -> CliResult<BackendChoice> {
+        self.backend.parse().map_err(|e: String| CliError::Usage(format!("--backend: {e}")))
+    }
+
+    /// Opens the chosen backend (for `rpg360` only: the other methods do not optimise).
+    pub fn open_backend(&self) -> CliResult<SolverBackend> {
+        let choice = self.backend_choice()?;
+        if self.method != Method::Rpg360 {
+            return Ok(SolverBackend::cpu("this method has no optimisation"));
         }
+        pollster::block_on(SolverBackend::select(choice)).map_err(|e| CliError::Usage(format!("--backend gpu: {e}")))
     }
 
     pub fn params(&self) -> RefineParams {
@@ -184,7 +191,7 @@ fn to_set<T: Clone>(v: Vec<Image<T>>) -> FaceSet<T> {
 }
 
 pub fn refine_command(args: RefineArgs) -> CliResult<()> {
-    args.solver.check_backend()?;
+    args.solver.backend_choice()?;
     let rgb = in_file(&args.rgb, rio::decode_panorama(&read(&args.rgb)?))?;
     let preds = read_faces(&args.faces)?;
     let f = preds.z_depth_m[0].width;
@@ -198,13 +205,16 @@ pub fn refine_command(args: RefineArgs) -> CliResult<()> {
     }
     let params = args.solver.params();
     let mut last_level = usize::MAX;
-    let result = refine(&rgb, &preds, args.solver.method, &params, &mut |p| {
+    let backend = args.solver.open_backend()?;
+    let mut report = |s| {
+        let rpg360::progress::Stage::Solve(p) = s else { return };
         if p.level != last_level {
             eprintln!("level {} ({} iterations): loss {:.5}", p.level, p.iterations, p.loss);
             last_level = p.level;
         }
-    })
-    .map_err(rpg360::Error::from)?;
+    };
+    let result = pollster::block_on(refine_with(&backend, &rgb, &preds, args.solver.method, &params, &mut report))
+        .map_err(rpg360::Error::from)?;
     write_refine_outputs(&args.out, &result, &rgb, &params)?;
     if result.invalid_face_pixels > 0 {
         eprintln!(
@@ -213,9 +223,10 @@ pub fn refine_command(args: RefineArgs) -> CliResult<()> {
         );
     }
     eprintln!(
-        "refined with {:?} on {}: scales {:?} → {:?}; wrote {}",
+        "refined with {:?} on {} ({}): scales {:?} → {:?}; wrote {}",
         result.method,
         result.backend,
+        result.backend_reason,
         result.scales_aligned,
         result.scales_final,
         args.out.display()
@@ -246,6 +257,7 @@ pub fn write_refine_outputs(
     let scales = serde_json::json!({
         "method": result.method,
         "backend": result.backend,
+        "backend_reason": result.backend_reason,
         "aligned": result.scales_aligned,
         "final": result.scales_final,
         "invalid_face_pixels": result.invalid_face_pixels,

@@ -7,7 +7,8 @@ use std::process::Command as Process;
 use clap::Args;
 use rpg360::io as rio;
 use rpg360::model::{resolve_spec, sha256_hex, DepthModel, Manifest, ModelFacts, OutputMeaning};
-use rpg360::pipeline::{run_pipeline, PipelineProgress};
+use rpg360::pipeline::run_pipeline_with;
+use rpg360::progress::Stage;
 
 use super::refine::{parse3, write_refine_outputs, SolverArgs};
 use super::{in_file, make_dir, read, write, CliError, CliResult};
@@ -186,7 +187,7 @@ fn load_model_bytes(args: &RunArgs) -> CliResult<(Vec<u8>, PathBuf)> {
 }
 
 pub fn run_command(args: RunArgs) -> CliResult<()> {
-    args.solver.check_backend()?;
+    args.solver.backend_choice()?;
     let rgb = in_file(&args.image, rio::decode_panorama(&read(&args.image)?))?;
     let face_size = args.face_size.unwrap_or(rgb.width / 4);
     let (bytes, model_path) = load_model_bytes(&args)?;
@@ -206,13 +207,23 @@ pub fn run_command(args: RunArgs) -> CliResult<()> {
     eprintln!("loaded {} (input {:?}) in {:.2} s", model.spec().name, model.input_size(), t.elapsed().as_secs_f64());
     let params = args.solver.params();
     let t = std::time::Instant::now();
-    let out = run_pipeline(&rgb, &model, face_size, args.solver.method, &params, &mut |p| match p {
-        PipelineProgress::Face { index } => eprintln!("face {index} predicted"),
-        PipelineProgress::Solve(s) if s.iteration == 0 => {
+    let backend = args.solver.open_backend()?;
+    let mut report = |p| match p {
+        Stage::Inference { done, .. } if done > 0 => eprintln!("face {} predicted", done - 1),
+        Stage::Solve(s) if s.iteration == 0 => {
             eprintln!("level {} ({} iterations): loss {:.5}", s.level, s.iterations, s.loss)
         }
-        PipelineProgress::Solve(_) => {}
-    })
+        _ => {}
+    };
+    let out = pollster::block_on(run_pipeline_with(
+        &backend,
+        &rgb,
+        &model,
+        face_size,
+        args.solver.method,
+        &params,
+        &mut report,
+    ))
     .map_err(|e| CliError::File { path: model_path.clone(), source: e })?;
     write_refine_outputs(&args.out, &out.refined, &rgb, &params)?;
     let faces_dir = args.out.join("faces");

@@ -5,6 +5,9 @@ use std::future::Future;
 
 use glam::Vec3;
 
+pub use crate::progress::Progress;
+use crate::progress::{run_ready, ProgressSink, Stage};
+
 use super::loss::{loss_and_gradient, Gradient, LossParts};
 use super::prepare::{Level, Prepared};
 use super::{LevelLog, RefineParams, SolveError};
@@ -20,33 +23,23 @@ pub struct SolveOutput {
     pub scales: [f32; 6],
     /// Loss log per level.
     pub levels: Vec<LevelLog>,
-}
-
-/// Progress of a solve: level, iteration within it, iterations of the level, current loss.
-#[derive(Clone, Copy, Debug)]
-pub struct Progress {
-    /// Level (0 = coarsest).
-    pub level: usize,
-    /// Iteration within the level.
-    pub iteration: usize,
-    /// Iterations of the level.
-    pub iterations: usize,
-    /// Loss at that iteration.
-    pub loss: f64,
+    /// Which backend ran ("cpu" or "webgpu").
+    pub backend: &'static str,
+    /// Why that backend ran.
+    pub backend_reason: String,
 }
 
 /// The solver interface: the CPU reference here, a GPU implementation elsewhere. Async because
 /// GPU readback is async on the web.
 pub trait Solver {
-    /// A short name ("cpu", "gpu").
-    fn name(&self) -> &'static str;
-    /// Runs the optimisation from the aligned scales.
-    fn solve(
+    /// Runs the optimisation from the aligned scales, reporting [`Stage::Solve`] to `progress`
+    /// (a `Break` answer cancels: [`SolveError::Cancelled`]).
+    fn solve<P: ProgressSink + ?Sized>(
         &self,
         prepared: &Prepared,
         initial_scales: [f32; 6],
         params: &RefineParams,
-        progress: &mut dyn FnMut(Progress),
+        progress: &mut P,
     ) -> impl Future<Output = Result<SolveOutput, SolveError>>;
 }
 
@@ -141,13 +134,27 @@ fn log_geomean(s: &[f32; 6]) -> f32 {
 }
 
 impl CpuSolver {
-    /// The synchronous body of [`Solver::solve`].
+    /// [`Solver::solve`] with a closure sink, on this thread (it never waits).
     pub fn solve_sync(
         &self,
         prepared: &Prepared,
         initial_scales: [f32; 6],
         params: &RefineParams,
-        progress: &mut dyn FnMut(Progress),
+        progress: &mut dyn FnMut(Stage),
+    ) -> Result<SolveOutput, SolveError> {
+        run_ready(self.solve_async(prepared, initial_scales, params, progress)).unwrap_or(Err(
+            SolveError::BadParameter { name: "progress", value: 0.0, why: "a closure sink never waits" },
+        ))
+    }
+
+    /// The body of [`Solver::solve`]: awaits the sink at each progress report (every 1/30 of a
+    /// level), so that a web caller can yield and cancel.
+    pub async fn solve_async<P: ProgressSink + ?Sized>(
+        &self,
+        prepared: &Prepared,
+        initial_scales: [f32; 6],
+        params: &RefineParams,
+        progress: &mut P,
     ) -> Result<SolveOutput, SolveError> {
         params.validate()?;
         let (lo, hi) = (params.min_depth_m, params.max_depth_m);
@@ -189,7 +196,16 @@ impl CpuSolver {
                 }
                 if it % log_every == 0 || it == iters {
                     log.push((it, parts.total, parts.planar, parts.depth, parts.normal));
-                    progress(Progress { level: l, iteration: it, iterations: iters, loss: parts.total });
+                    let p = Progress {
+                        level: l,
+                        levels: prepared.levels.len(),
+                        iteration: it,
+                        iterations: iters,
+                        loss: parts.total,
+                    };
+                    if progress.report(Stage::Solve(p)).await.is_break() {
+                        return Err(SolveError::Cancelled);
+                    }
                 }
                 if it == iters {
                     break; // the last evaluation only records the final loss
@@ -219,22 +235,23 @@ impl CpuSolver {
             .zip(&prepared.levels[prepared.levels.len() - 1].dirs)
             .map(|(n, s)| n.normalize_or(-*s))
             .collect();
-        Ok(SolveOutput { depth_m: depth, normals, scales, levels: logs })
+        Ok(SolveOutput { depth_m: depth, normals, scales, levels: logs, backend: "cpu", backend_reason: String::new() })
     }
 }
 
 impl Solver for CpuSolver {
-    fn name(&self) -> &'static str {
-        "cpu"
-    }
-
-    fn solve(
+    async fn solve<P: ProgressSink + ?Sized>(
         &self,
         prepared: &Prepared,
         initial_scales: [f32; 6],
         params: &RefineParams,
-        progress: &mut dyn FnMut(Progress),
-    ) -> impl Future<Output = Result<SolveOutput, SolveError>> {
-        std::future::ready(self.solve_sync(prepared, initial_scales, params, progress))
+        progress: &mut P,
+    ) -> Result<SolveOutput, SolveError> {
+        let mut out = self.solve_async(prepared, initial_scales, params, progress).await?;
+        out.backend_reason = format!(
+            "CPU reference solver{}",
+            if cfg!(target_arch = "wasm32") { ", single-threaded" } else { ", multi-threaded" }
+        );
+        Ok(out)
     }
 }

@@ -25,12 +25,11 @@ pub mod loss;
 mod par;
 pub mod prepare;
 
-use std::future::Future;
-
 use glam::Vec3;
 use serde::Serialize;
 
 use crate::geometry::{FaceSet, GeometryError, Image};
+use crate::progress::{run_ready, ProgressSink, Stage};
 
 /// Errors of the solver.
 #[derive(Debug, thiserror::Error, PartialEq)]
@@ -47,6 +46,12 @@ pub enum SolveError {
     /// A parameter out of its range.
     #[error("parameter {name} = {value} is invalid: {why}")]
     BadParameter { name: &'static str, value: f64, why: &'static str },
+    /// The caller cancelled the run (its progress sink answered `Break`).
+    #[error("cancelled")]
+    Cancelled,
+    /// The GPU was asked for (`--backend gpu`, `backend: 'webgpu'`) but cannot run this problem.
+    #[error("the GPU solver is unavailable: {0}")]
+    GpuUnavailable(String),
     /// The optimisation produced non-finite values (a bug or a diverging schedule).
     #[error(
         "the optimisation diverged at level {level}, iteration {iteration} (loss {loss}); try a smaller learning rate"
@@ -271,25 +276,33 @@ pub struct RefineResult {
     pub levels: Vec<LevelLog>,
     /// Face pixels whose depth was not finite, ≤ 0, or out of range (masked and filled).
     pub invalid_face_pixels: usize,
-    /// Which backend ran and why.
-    pub backend: String,
+    /// Which backend ran: "cpu" or "webgpu".
+    pub backend: &'static str,
+    /// Why that backend ran (and, after a fallback, what failed on the GPU).
+    pub backend_reason: String,
     /// Seconds spent preparing (merge, confidence, graph) and aligning.
     pub prepare_seconds: f64,
 }
 
 /// Merges, aligns and (for `rpg360`) optimises with the given solver.
-pub async fn refine_with<S: cpu::Solver>(
+pub async fn refine_with<S: cpu::Solver, P: ProgressSink + ?Sized>(
     solver: &S,
     rgb: &Image<[f32; 3]>,
     preds: &FacePredictions,
     method: Method,
     params: &RefineParams,
-    progress: &mut dyn FnMut(cpu::Progress),
+    progress: &mut P,
 ) -> Result<RefineResult, SolveError> {
     let start = web_time::Instant::now();
+    if progress.report(Stage::Prepare).await.is_break() {
+        return Err(SolveError::Cancelled);
+    }
     let mut prepared = prepare::prepare(rgb, preds, params, method == Method::Rpg360, method != Method::Rpg360)?;
     let full = &prepared.levels[prepared.levels.len() - 1];
     let (w, h) = (full.grid.width(), full.grid.height());
+    if progress.report(Stage::Align).await.is_break() {
+        return Err(SolveError::Cancelled);
+    }
     let scales_aligned = match method {
         Method::Naive => [1.0; 6],
         Method::Seam | Method::Rpg360 => {
@@ -307,9 +320,9 @@ pub async fn refine_with<S: cpu::Solver>(
 
     let prepare_seconds = start.elapsed().as_secs_f64();
     let full = &prepared.levels[prepared.levels.len() - 1];
-    let (depth, normals, scales_final, levels) = if method == Method::Rpg360 {
+    let (depth, normals, scales_final, levels, backend, backend_reason) = if method == Method::Rpg360 {
         let out = solver.solve(&prepared, scales_aligned, params, progress).await?;
-        (out.depth_m, out.normals, out.scales, out.levels)
+        (out.depth_m, out.normals, out.scales, out.levels, out.backend, out.backend_reason)
     } else {
         let depth = (0..full.len())
             .map(|i| {
@@ -317,7 +330,8 @@ pub async fn refine_with<S: cpu::Solver>(
                     .clamp(params.min_depth_m, params.max_depth_m)
             })
             .collect();
-        (depth, full.normal_bar.clone(), scales_aligned, Vec::new())
+        let why = format!("the {method:?} method has no optimisation; merge and alignment run on the CPU");
+        (depth, full.normal_bar.clone(), scales_aligned, Vec::new(), "cpu", why)
     };
     Ok(RefineResult {
         method,
@@ -330,11 +344,8 @@ pub async fn refine_with<S: cpu::Solver>(
         scales_final,
         levels,
         invalid_face_pixels: prepared.invalid_face_pixels,
-        backend: format!(
-            "{} (CPU reference solver{})",
-            solver.name(),
-            if cfg!(target_arch = "wasm32") { ", single-threaded" } else { ", multi-threaded" }
-        ),
+        backend,
+        backend_reason,
         prepare_seconds,
     })
 }
@@ -345,20 +356,12 @@ pub fn refine(
     preds: &FacePredictions,
     method: Method,
     params: &RefineParams,
-    progress: &mut dyn FnMut(cpu::Progress),
+    progress: &mut dyn FnMut(Stage),
 ) -> Result<RefineResult, SolveError> {
-    let fut = refine_with(&cpu::CpuSolver, rgb, preds, method, params, progress);
-    let mut fut = std::pin::pin!(fut);
-    let mut cx = std::task::Context::from_waker(std::task::Waker::noop());
-    match fut.as_mut().poll(&mut cx) {
-        std::task::Poll::Ready(r) => r,
-        // The CPU solver never waits; a pending future would be a GPU solver passed here by mistake.
-        std::task::Poll::Pending => Err(SolveError::BadParameter {
-            name: "solver",
-            value: 0.0,
-            why: "an asynchronous solver needs refine_with",
-        }),
-    }
+    // The CPU solver with a closure sink never waits.
+    run_ready(refine_with(&cpu::CpuSolver, rgb, preds, method, params, progress)).unwrap_or(Err(
+        SolveError::BadParameter { name: "solver", value: 0.0, why: "an asynchronous solver needs refine_with" },
+    ))
 }
 
 #[cfg(test)]
