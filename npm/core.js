@@ -76,9 +76,10 @@ function requireReady(what) {
   if (!ready) throw new RPG360Error('NOT_INITIALISED', `${what}() needs the wasm module: call and await init() first`);
 }
 
-// The entry point registers how to init by default (index.js: a URL; node.js: the file's
-// bytes) and, in Node, how to read a local file (so that this module imports nothing of Node).
-let defaultInit = null;
+// How to init by default: fetch the .wasm next to this file (browsers, workers, bundlers).
+// node.js replaces it with reading the file, and adds how to read a local model file, so that
+// this module imports nothing of Node. (index.js registers nothing: a bundler may skip its body.)
+let defaultInit = () => initWith(new URL('./rpg360_bg.wasm', import.meta.url));
 let readLocalFile = null;
 let toUrl = null;
 export function configureEntry(entry) {

@@ -1,6 +1,6 @@
 // rpg360 for browsers, module workers and bundlers (Vite, webpack, Rollup, esbuild).
 // Node gets ./node.js instead (package.json "exports" → "node").
-import { configureEntry, initWith } from './core.js';
+import { initWith } from './core.js';
 
 /**
  * Loads the wasm module. Without an argument it fetches `rpg360_bg.wasm` next to this file
@@ -10,8 +10,6 @@ import { configureEntry, initWith } from './core.js';
 export function init(input) {
   return initWith(input !== undefined ? input : new URL('./rpg360_bg.wasm', import.meta.url));
 }
-
-configureEntry({ init: () => init() });
 
 export default init;
 export {

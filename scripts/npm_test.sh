@@ -8,7 +8,8 @@
 #      and over tests/npm/usage_raw.ts (the raw bindings, rpg360/raw)
 #   5. vite build of examples/vite, served from 127.0.0.1 and opened in headless Chromium
 #      (tests/npm/browser_check.mjs): a depth map must appear and no request may leave the origin
-# npm installs use the cache in ~/.cache/rpg360/npm (--prefer-offline), so warm runs are quick;
+# npm installs use the cache in ~/.cache/rpg360/npm (--prefer-offline; RPG360_NPM_CACHE=DIR for
+# another), so warm runs are quick;
 # the FastDepth model comes from $RPG360_MODEL_DIR or ~/.cache/rpg360/models (made by
 # `cargo run -- setup` when missing). RPG360_NPM_KEEP=1 keeps the temporary project.
 set -euo pipefail
@@ -23,6 +24,7 @@ VITE=vite@8.4.2
 PLAYWRIGHT=playwright-core@1.66.0
 
 cache=${XDG_CACHE_HOME:-$HOME/.cache}/rpg360
+npm_cache=${RPG360_NPM_CACHE:-$cache/npm}
 model_dir=${RPG360_MODEL_DIR:-$cache/models}
 model=$model_dir/fastdepth.onnx
 if [ ! -f "$model" ]; then
@@ -46,7 +48,7 @@ cat >package.json <<'EOF'
 { "name": "rpg360-npm-test", "private": true, "version": "0.0.0", "type": "module" }
 EOF
 step "npm install the tarball + $TYPESCRIPT $VITE $PLAYWRIGHT into $work"
-npm install --prefer-offline --no-audit --no-fund --loglevel=error --cache "$cache/npm" \
+npm install --prefer-offline --no-audit --no-fund --loglevel=error --cache "$npm_cache" \
   "$tgz" "$TYPESCRIPT" "$VITE" "$PLAYWRIGHT" >&2
 [ -f node_modules/rpg360/rpg360_bg.wasm ] || { log "the installed package has no rpg360_bg.wasm"; exit 1; }
 cp "$root"/tests/npm/{node_test.mjs,usage.ts,usage_raw.ts,browser_check.mjs} .
