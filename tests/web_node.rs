@@ -114,7 +114,8 @@ fn refines_scaled_faces_single_threaded() {
     assert!(k.iter().all(|x| (x / k[0] - 1.0).abs() < 0.02), "{k:?}");
     let rpg = refine_faces(&png, depth.clone(), None, "rpg360").unwrap();
     assert_eq!(rpg.width(), 128);
-    assert!(rpg.backend().contains("single-threaded"), "{}", rpg.backend());
+    assert_eq!(rpg.backend(), "cpu");
+    assert!(rpg.backend_reason().contains("single-threaded"), "{}", rpg.backend_reason());
     let d = rpg.depth_m();
     assert_eq!(d.len(), 128 * 64);
     assert!(d.iter().all(|x| x.is_finite() && *x > 0.0));
@@ -235,4 +236,160 @@ fn mean_model() -> Vec<u8> {
         ..Default::default()
     }
     .encode_to_vec()
+}
+
+// ---- the asynchronous API (docs/wasm-api.md) ----
+
+use rpg360::web::{backend_info, estimate_depth, refine_faces_with};
+
+fn code_and_message(e: JsValue) -> (String, String) {
+    assert!(e.is_instance_of::<js_sys::Error>(), "rejections are Error objects: {e:?}");
+    let code = js_sys::Reflect::get(&e, &"code".into()).unwrap().as_string().unwrap_or_default();
+    (code, String::from(e.unchecked_into::<js_sys::Error>().message()))
+}
+
+fn obj(pairs: &[(&str, JsValue)]) -> JsValue {
+    let o = js_sys::Object::new();
+    for (k, v) in pairs {
+        js_sys::Reflect::set(&o, &(*k).into(), v).unwrap();
+    }
+    o.into()
+}
+
+fn bytes(b: &[u8]) -> JsValue {
+    js_sys::Uint8Array::from(b).into()
+}
+
+#[wasm_bindgen_test]
+async fn estimate_depth_runs_the_whole_pipeline_and_reports_every_stage() {
+    let model = fastdepth_bytes();
+    let scene = rpg360::RoomScene::random(8);
+    let erp = scene.render_erp(rpg360::ErpGrid::new(128, 64).unwrap());
+    let png = rpg360::io::encode_png_rgb(&erp.rgb).unwrap();
+    let stages = std::rc::Rc::new(std::cell::RefCell::new(Vec::<String>::new()));
+    let seen = stages.clone();
+    // An onProgress that yields to the event loop (returns a Promise), as a Web Worker would.
+    let cb = wasm_bindgen::closure::Closure::<dyn FnMut(String, f64, f64, JsValue) -> js_sys::Promise>::new(
+        move |stage: String, _done: f64, _total: f64, _info: JsValue| {
+            seen.borrow_mut().push(stage);
+            js_sys::Promise::resolve(&JsValue::TRUE)
+        },
+    );
+    let f: js_sys::Function = cb.as_ref().clone().unchecked_into();
+    let options = obj(&[
+        ("faceSize", 32.into()),
+        ("params", obj(&[("iterations", js_sys::Array::of3(&30.into(), &10.into(), &4.into()).into())])),
+    ]);
+    let out = estimate_depth(bytes(&png), bytes(&model), options, Some(f)).await.unwrap();
+    assert_eq!((out.width(), out.height()), (128, 64));
+    assert_eq!(out.method(), "rpg360");
+    assert_eq!(out.backend(), "cpu");
+    assert!(out.backend_reason().contains("navigator.gpu"), "{}", out.backend_reason());
+    let d = out.depth_m();
+    assert!(d.iter().all(|x| x.is_finite() && *x > 0.0));
+    assert_eq!(out.merged_depth_m().len(), d.len());
+    assert_eq!(out.aligned_depth_m().len(), d.len());
+    assert_eq!(out.rgba().len(), 128 * 64 * 4);
+    assert_eq!(&out.depth_exr().unwrap()[..4], &[0x76, 0x2f, 0x31, 0x01]);
+    assert_eq!(&out.normals_png().unwrap()[1..4], b"PNG");
+    let t = out.timings();
+    for k in ["decode", "split", "inference", "prepare", "align", "solve", "total"] {
+        let v = js_sys::Reflect::get(&t, &k.into()).unwrap().as_f64();
+        assert!(v.is_some_and(|s| s >= 0.0), "timings.{k} = {v:?}");
+    }
+    let s = stages.borrow();
+    let mut order: Vec<&str> = s.iter().map(|x| x.as_str()).collect();
+    order.dedup();
+    assert_eq!(order, ["decode", "split", "inference", "prepare", "align", "solve", "done"]);
+    assert_eq!(s.iter().filter(|x| *x == "inference").count(), 7, "0 of 6, then each face");
+}
+
+#[wasm_bindgen_test]
+async fn estimate_depth_cancels_and_rejects_bad_input_with_codes() {
+    let model = fastdepth_bytes();
+    let erp = rpg360::RoomScene::random(2).render_erp(rpg360::ErpGrid::new(64, 32).unwrap());
+    let png = rpg360::io::encode_png_rgb(&erp.rgb).unwrap();
+    let small = obj(&[("faceSize", 16.into())]);
+    // onProgress answering false at the first face cancels.
+    let cb = wasm_bindgen::closure::Closure::<dyn FnMut(String, f64) -> JsValue>::new(|stage: String, done: f64| {
+        JsValue::from_bool(!(stage == "inference" && done >= 1.0))
+    });
+    let f: js_sys::Function = cb.as_ref().clone().unchecked_into();
+    let e = estimate_depth(bytes(&png), bytes(&model), small.clone(), Some(f)).await.unwrap_err();
+    assert_eq!(code_and_message(e).0, "CANCELLED");
+    // A rejected Promise cancels too.
+    let cb = wasm_bindgen::closure::Closure::<dyn FnMut(String) -> js_sys::Promise>::new(|_s: String| {
+        js_sys::Promise::reject(&"stop".into())
+    });
+    let f: js_sys::Function = cb.as_ref().clone().unchecked_into();
+    let e = estimate_depth(bytes(&png), bytes(&model), small.clone(), Some(f)).await.unwrap_err();
+    assert_eq!(code_and_message(e).0, "CANCELLED");
+
+    let cases: Vec<(JsValue, JsValue, JsValue, &str, &str)> = vec![
+        (bytes(b"definitely not an image"), bytes(&model), small.clone(), "BAD_IMAGE", "not a PNG or JPEG"),
+        (bytes(&png_rgb(96, 32)), bytes(&model), small.clone(), "BAD_ASPECT", "twice as wide"),
+        (bytes(&png), bytes(&model), obj(&[("maxPixels", 1000.into())]), "TOO_LARGE", "maxPixels"),
+        (bytes(&png), bytes(b"not onnx"), small.clone(), "BAD_MODEL", "not a valid ONNX"),
+        (bytes(&png), JsValue::from(3), small.clone(), "BAD_MODEL", "bytes of an ONNX"),
+        (bytes(&png), bytes(&model), obj(&[("bakend", "cpu".into())]), "BAD_OPTION", "bakend"),
+        (bytes(&png), bytes(&model), obj(&[("backend", "tpu".into())]), "BAD_OPTION", "tpu"),
+        (bytes(&png), bytes(&model), obj(&[("params", obj(&[("window", 4.into())]))]), "BAD_OPTION", "window = 4"),
+        // Node has no navigator.gpu: asking for WebGPU fails clearly.
+        (
+            bytes(&png),
+            bytes(&model),
+            obj(&[("backend", "webgpu".into()), ("faceSize", 16.into())]),
+            "GPU_UNAVAILABLE",
+            "navigator.gpu",
+        ),
+        (
+            obj(&[("width", 64.into()), ("height", 32.into()), ("data", bytes(&[0; 10]))]),
+            bytes(&model),
+            small.clone(),
+            "BAD_IMAGE",
+            "holds 10 bytes",
+        ),
+    ];
+    for (image, m, options, code, text) in cases {
+        let Err(e) = estimate_depth(image, m, options, None).await else { panic!("{code} ({text}): it ran") };
+        let (c, msg) = code_and_message(e);
+        assert_eq!(c, code, "{msg}");
+        assert!(msg.contains(text), "{code}: {msg}");
+    }
+    // ImageData-like RGBA input works.
+    let rgba: Vec<u8> = erp
+        .rgb
+        .pixels
+        .iter()
+        .flat_map(|p| [p[0], p[1], p[2]].map(|c| (c * 255.0) as u8).into_iter().chain([255]))
+        .collect();
+    let image = obj(&[
+        ("width", 64.into()),
+        ("height", 32.into()),
+        ("data", js_sys::Uint8ClampedArray::from(rgba.as_slice()).into()),
+    ]);
+    let out = estimate_depth(image, bytes(&model), obj(&[("faceSize", 16.into()), ("method", "seam".into())]), None)
+        .await
+        .unwrap();
+    assert_eq!(out.method(), "seam");
+    let info = backend_info().await.unwrap();
+    assert_eq!(js_sys::Reflect::get(&info, &"webgpu".into()).unwrap(), JsValue::FALSE);
+}
+
+#[wasm_bindgen_test]
+async fn refine_faces_with_takes_own_predictions() {
+    let scene = rpg360::RoomScene::random(3);
+    let erp = scene.render_erp(rpg360::ErpGrid::new(128, 64).unwrap());
+    let png = rpg360::io::encode_png_rgb(&erp.rgb).unwrap();
+    let faces = scene.render_faces(rpg360::CubeFace::new(32).unwrap());
+    let depth: Vec<js_sys::Float32Array> =
+        (0..6).map(|c| js_sys::Float32Array::from(faces.z_depth_m[c].pixels.as_slice())).collect();
+    let out =
+        refine_faces_with(bytes(&png), depth.clone(), None, obj(&[("method", "seam".into())]), None).await.unwrap();
+    let m = evaluate_depth(out.depth_m(), erp.radial_depth_m.pixels.clone(), 128, JsValue::UNDEFINED).unwrap();
+    assert!(js_sys::Reflect::get(&m, &"abs_rel".into()).unwrap().as_f64().unwrap() < 0.05);
+    let e = refine_faces_with(bytes(&png), depth[..5].to_vec(), None, JsValue::UNDEFINED, None).await.unwrap_err();
+    let (code, msg) = code_and_message(e);
+    assert_eq!(code, "BAD_OPTION");
+    assert!(msg.contains("exactly 6 faces"), "{msg}");
 }

@@ -11,6 +11,9 @@ use crate::metrics::{evaluate_depth as evaluate, EvalOptions};
 use crate::optim::{refine, FacePredictions, Method, RefineParams};
 use crate::synth::RoomScene;
 
+mod estimate;
+pub use estimate::{backend_info, estimate_depth, refine_faces_with};
+
 fn js_err(e: impl std::fmt::Display) -> JsError {
     JsError::new(&e.to_string())
 }
@@ -192,7 +195,7 @@ pub fn evaluate_depth(pred: Vec<f32>, gt: Vec<f32>, width: usize, options: JsVal
     serde_wasm_bindgen::to_value(&m).map_err(js_err)
 }
 
-fn faces_from_js(
+pub(crate) fn faces_from_js(
     what: &str,
     faces: &[js_sys::Float32Array],
     per_pixel: usize,
@@ -219,32 +222,61 @@ fn faces_from_js(
     Ok((size, out))
 }
 
-/// The result of [`refine_faces`].
+/// The result of the pipeline (`estimateDepth`, `refineFacesWith`, `runPanorama`, `refineFaces`).
 #[wasm_bindgen]
-#[derive(Debug)]
 pub struct RefineOutput {
-    width: usize,
+    method: String,
     confidence: Vec<f32>,
-    scales_aligned: Vec<f32>,
-    scales_final: Vec<f32>,
+    scales_aligned: [f32; 6],
+    scales_final: [f32; 6],
     backend: String,
+    backend_reason: String,
     invalid_face_pixels: usize,
     rgb: Image<[f32; 3]>,
     depth_image: Image<f32>,
     normals_image: Image<glam::Vec3>,
+    merged_depth: Vec<f32>,
+    face_index: Vec<u8>,
+    timings: Vec<(&'static str, f64)>,
+}
+
+impl std::fmt::Debug for RefineOutput {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "RefineOutput({}×{}, {}, {})", self.width(), self.height(), self.method, self.backend)
+    }
 }
 
 #[wasm_bindgen]
 impl RefineOutput {
-    /// Panorama width (height = width / 2).
+    /// Panorama width.
     #[wasm_bindgen(getter)]
     pub fn width(&self) -> usize {
-        self.width
+        self.depth_image.width
+    }
+    /// Panorama height (width / 2).
+    #[wasm_bindgen(getter)]
+    pub fn height(&self) -> usize {
+        self.depth_image.height
+    }
+    /// The method that ran: "naive", "seam" or "rpg360".
+    #[wasm_bindgen(getter)]
+    pub fn method(&self) -> String {
+        self.method.clone()
     }
     /// Refined radial depth (metres), row-major.
     #[wasm_bindgen(js_name = depthM)]
     pub fn depth_m(&self) -> Vec<f32> {
         self.depth_image.pixels.clone()
+    }
+    /// The merged depth D̄ before any alignment (radial metres): the "before" of a before/after view.
+    #[wasm_bindgen(js_name = mergedDepthM)]
+    pub fn merged_depth_m(&self) -> Vec<f32> {
+        self.merged_depth.clone()
+    }
+    /// λ_c·D̄ after seam alignment (radial metres).
+    #[wasm_bindgen(js_name = alignedDepthM)]
+    pub fn aligned_depth_m(&self) -> Vec<f32> {
+        self.merged_depth.iter().zip(&self.face_index).map(|(d, &c)| d * self.scales_aligned[c as usize]).collect()
     }
     /// Refined world normals (x, y, z per pixel).
     pub fn normals(&self) -> Vec<f32> {
@@ -254,25 +286,42 @@ impl RefineOutput {
     pub fn confidence(&self) -> Vec<f32> {
         self.confidence.clone()
     }
+    /// The panorama as RGBA bytes (W×H×4), e.g. to colour a point cloud.
+    pub fn rgba(&self) -> Vec<u8> {
+        rgba_from_rgb(&self.rgb)
+    }
     /// λ_c after seam alignment.
     #[wasm_bindgen(js_name = scalesAligned)]
     pub fn scales_aligned(&self) -> Vec<f32> {
-        self.scales_aligned.clone()
+        self.scales_aligned.to_vec()
     }
     /// λ_c after the optimisation.
     #[wasm_bindgen(js_name = scalesFinal)]
     pub fn scales_final(&self) -> Vec<f32> {
-        self.scales_final.clone()
+        self.scales_final.to_vec()
     }
-    /// Which backend ran and why.
+    /// Which backend ran: "webgpu" or "cpu".
     #[wasm_bindgen(getter)]
     pub fn backend(&self) -> String {
         self.backend.clone()
+    }
+    /// Why that backend ran (and what failed, after a fallback).
+    #[wasm_bindgen(getter, js_name = backendReason)]
+    pub fn backend_reason(&self) -> String {
+        self.backend_reason.clone()
     }
     /// Face pixels without usable depth (masked).
     #[wasm_bindgen(getter, js_name = invalidFacePixels)]
     pub fn invalid_face_pixels(&self) -> usize {
         self.invalid_face_pixels
+    }
+    /// Seconds per stage: `{ decode, split, inference, prepare, align, solve, total }`.
+    pub fn timings(&self) -> JsValue {
+        let obj = js_sys::Object::new();
+        for (k, v) in &self.timings {
+            let _ = js_sys::Reflect::set(&obj, &(*k).into(), &(*v).into());
+        }
+        obj.into()
     }
     /// The point cloud as binary PLY (right-handed y-up, metres, with colour and normals).
     #[wasm_bindgen(js_name = pointsPly)]
@@ -290,29 +339,43 @@ impl RefineOutput {
     pub fn depth_png16(&self) -> Result<Vec<u8>, JsError> {
         crate::io::encode_depth_png16_mm(&self.depth_image).map_err(js_err)
     }
+    /// Depth as a float32 OpenEXR (metres).
+    #[wasm_bindgen(js_name = depthExr)]
+    pub fn depth_exr(&self) -> Result<Vec<u8>, JsError> {
+        crate::export::depth_exr(&self.depth_image).map_err(js_err)
+    }
+    /// Normals as an 8-bit RGB PNG ((n + 1) / 2).
+    #[wasm_bindgen(js_name = normalsPng)]
+    pub fn normals_png(&self) -> Result<Vec<u8>, JsError> {
+        crate::export::normals_png(&self.normals_image).map_err(js_err)
+    }
 }
 
-fn output_of(r: crate::optim::RefineResult, rgb: Image<[f32; 3]>) -> RefineOutput {
+fn output_of(r: crate::optim::RefineResult, rgb: Image<[f32; 3]>, timings: Vec<(&'static str, f64)>) -> RefineOutput {
     RefineOutput {
-        width: r.radial_depth_m.width,
+        method: format!("{:?}", r.method).to_lowercase(),
         confidence: r.confidence.pixels,
-        scales_aligned: r.scales_aligned.to_vec(),
-        scales_final: r.scales_final.to_vec(),
-        backend: r.backend,
+        scales_aligned: r.scales_aligned,
+        scales_final: r.scales_final,
+        backend: r.backend.to_string(),
+        backend_reason: r.backend_reason,
         invalid_face_pixels: r.invalid_face_pixels,
         rgb,
         depth_image: r.radial_depth_m,
         normals_image: r.normals_world,
+        merged_depth: r.merged_depth_m.pixels,
+        face_index: r.face_index.pixels,
+        timings,
     }
 }
 
-fn facts_from_js(facts: &JsValue) -> Result<crate::model::ModelFacts, JsError> {
+pub(crate) fn facts_from_js(facts: &JsValue) -> Result<crate::model::ModelFacts, JsError> {
     use crate::model::{ModelFacts, OutputMeaning};
     let mut out = ModelFacts::default();
     if facts.is_undefined() || facts.is_null() {
         return Ok(out);
     }
-    let bad = |k: &str, why: &str| JsError::new(&format!("runPanorama facts.{k}: {why}"));
+    let bad = |k: &str, why: &str| JsError::new(&format!("facts.{k}: {why}"));
     let get = |k: &str| js_sys::Reflect::get(facts, &k.into()).ok().filter(|v| !v.is_undefined() && !v.is_null());
     let nums = |k: &str, n: usize| -> Result<Option<Vec<f64>>, JsError> {
         match get(k) {
@@ -377,7 +440,7 @@ pub fn run_panorama(
     let model = crate::model::DepthModel::load(model, spec, sha, face_size).map_err(js_err)?;
     let out = crate::pipeline::run_pipeline(&rgb, &model, face_size, method, &RefineParams::default(), &mut |_| {})
         .map_err(js_err)?;
-    Ok(output_of(out.refined, rgb))
+    Ok(output_of(out.refined, rgb, Vec::new()))
 }
 
 /// Refines six per-face z-depth maps (`Float32Array`s of F·F metres, METHOD.md order) with the
@@ -413,5 +476,5 @@ pub fn refine_faces(
     };
     let preds = FacePredictions { z_depth_m, normals_cam };
     let r = refine(&rgb, &preds, method, &RefineParams::default(), &mut |_| {}).map_err(js_err)?;
-    Ok(output_of(r, rgb))
+    Ok(output_of(r, rgb, Vec::new()))
 }

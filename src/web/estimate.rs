@@ -1,0 +1,475 @@
+//! The asynchronous JS API (docs/wasm-api.md): `estimateDepth`, `refineFacesWith`, `backendInfo`.
+//! Every stage reports to the caller's `onProgress`, whose answer (a value or a Promise) is
+//! awaited, so a caller can yield to the event loop and cancel. Errors are JS `Error`s with a
+//! `code` a program can switch on.
+
+use std::ops::ControlFlow;
+
+use js_sys::{Object, Reflect, Uint8Array};
+use serde::Deserialize;
+use wasm_bindgen::prelude::*;
+use wasm_bindgen::JsCast;
+
+use crate::backend::{BackendChoice, SolverBackend};
+use crate::geometry::{ErpGrid, FaceSet, GeometryError, Image};
+use crate::io::IoError;
+use crate::model::ModelError;
+use crate::optim::{refine_with, FacePredictions, Method, RefineParams, SolveError};
+use crate::progress::{ProgressSink, Stage};
+
+use super::{faces_from_js, facts_from_js, output_of, RefineOutput};
+
+/// A JS `Error` with a `code` property.
+fn coded(code: &str, message: impl std::fmt::Display) -> JsValue {
+    let e = js_sys::Error::new(&message.to_string());
+    let _ = Reflect::set(&e, &"code".into(), &code.into());
+    e.into()
+}
+
+fn geometry_code(e: &GeometryError) -> &'static str {
+    match e {
+        GeometryError::NotTwoToOne { .. } => "BAD_ASPECT",
+        GeometryError::TooSmall { .. } => "TOO_SMALL",
+        GeometryError::TooLarge { .. } => "TOO_LARGE",
+        _ => "BAD_OPTION",
+    }
+}
+
+fn solve_code(e: &SolveError) -> &'static str {
+    match e {
+        SolveError::Geometry(g) => geometry_code(g),
+        SolveError::TooSmallForLevels { .. } => "TOO_SMALL",
+        SolveError::NoValidDepth { .. } => "MODEL_OUTPUT",
+        SolveError::BadParameter { .. } => "BAD_OPTION",
+        SolveError::Cancelled => "CANCELLED",
+        SolveError::GpuUnavailable(_) => "GPU_UNAVAILABLE",
+        SolveError::Diverged { .. } => "SOLVE_FAILED",
+    }
+}
+
+/// The code of a library error.
+fn error_code(e: &crate::Error) -> &'static str {
+    match e {
+        crate::Error::Geometry(g) => geometry_code(g),
+        crate::Error::Io(IoError::Geometry(g)) => geometry_code(g),
+        crate::Error::Io(_) => "BAD_IMAGE",
+        crate::Error::Solve(s) => solve_code(s),
+        crate::Error::Model(ModelError::BadValues { .. }) => "MODEL_OUTPUT",
+        crate::Error::Model(_) => "BAD_MODEL",
+        crate::Error::Metrics(_) => "INTERNAL",
+    }
+}
+
+fn lib_err(e: impl Into<crate::Error>) -> JsValue {
+    let e = e.into();
+    coded(error_code(&e), &e)
+}
+
+/// Solver parameters as JS spells them; unset ones keep METHOD.md's defaults.
+#[derive(Deserialize, Default)]
+#[serde(rename_all = "camelCase", deny_unknown_fields)]
+struct ParamsJs {
+    iterations: Option<[usize; 3]>,
+    learning_rates: Option<[f32; 3]>,
+    min_depth_m: Option<f32>,
+    max_depth_m: Option<f32>,
+    window: Option<usize>,
+    neighbours: Option<usize>,
+    sigma_texture: Option<f32>,
+    sigma_spatial: Option<f32>,
+    sigma_geometry: Option<f32>,
+    alpha: Option<f32>,
+    w_planar: Option<f32>,
+    w_depth: Option<f32>,
+    w_normal: Option<f32>,
+    depth_lr_m: Option<f32>,
+    normal_lr: Option<f32>,
+    scale_lr: Option<f32>,
+    camera_height_m: Option<f32>,
+}
+
+impl ParamsJs {
+    fn apply(self) -> RefineParams {
+        let d = RefineParams::default();
+        RefineParams {
+            iterations: self.iterations.unwrap_or(d.iterations),
+            learning_rates: self.learning_rates.unwrap_or(d.learning_rates),
+            min_depth_m: self.min_depth_m.unwrap_or(d.min_depth_m),
+            max_depth_m: self.max_depth_m.unwrap_or(d.max_depth_m),
+            window: self.window.unwrap_or(d.window),
+            neighbours: self.neighbours.unwrap_or(d.neighbours),
+            sigma_texture: self.sigma_texture.unwrap_or(d.sigma_texture),
+            sigma_spatial: self.sigma_spatial.unwrap_or(d.sigma_spatial),
+            sigma_geometry: self.sigma_geometry.unwrap_or(d.sigma_geometry),
+            alpha: self.alpha.unwrap_or(d.alpha),
+            w_planar: self.w_planar.unwrap_or(d.w_planar),
+            w_depth: self.w_depth.unwrap_or(d.w_depth),
+            w_normal: self.w_normal.unwrap_or(d.w_normal),
+            depth_lr_m: self.depth_lr_m.unwrap_or(d.depth_lr_m),
+            normal_lr: self.normal_lr.unwrap_or(d.normal_lr),
+            scale_lr: self.scale_lr.unwrap_or(d.scale_lr),
+            camera_height_m: self.camera_height_m.or(d.camera_height_m),
+            ..d
+        }
+    }
+}
+
+#[derive(Deserialize, Default)]
+#[serde(rename_all = "camelCase", deny_unknown_fields)]
+struct OptionsJs {
+    method: Option<String>,
+    face_size: Option<usize>,
+    backend: Option<String>,
+    facts: Option<serde::de::IgnoredAny>,
+    params: Option<ParamsJs>,
+    max_pixels: Option<usize>,
+}
+
+/// Options, parsed and checked.
+struct Options {
+    method: Method,
+    face_size: Option<usize>,
+    backend: BackendChoice,
+    facts: JsValue,
+    params: RefineParams,
+    max_pixels: usize,
+}
+
+const DEFAULT_MAX_PIXELS: usize = 4096 * 2048;
+
+const OPTION_KEYS: [&str; 6] = ["method", "faceSize", "backend", "facts", "params", "maxPixels"];
+const PARAM_KEYS: [&str; 17] = [
+    "iterations",
+    "learningRates",
+    "minDepthM",
+    "maxDepthM",
+    "window",
+    "neighbours",
+    "sigmaTexture",
+    "sigmaSpatial",
+    "sigmaGeometry",
+    "alpha",
+    "wPlanar",
+    "wDepth",
+    "wNormal",
+    "depthLrM",
+    "normalLr",
+    "scaleLr",
+    "cameraHeightM",
+];
+
+/// serde-wasm-bindgen reads only the fields it knows, so a misspelt option would be ignored in
+/// silence: refuse unknown keys by name instead.
+fn check_keys(value: &JsValue, what: &str, known: &[&str]) -> Result<(), JsValue> {
+    let Some(obj) = value.dyn_ref::<Object>() else { return Ok(()) };
+    for key in Object::keys(obj).iter().filter_map(|k| k.as_string()) {
+        if !known.contains(&key.as_str()) {
+            return Err(coded("BAD_OPTION", format!("{what}.{key} is not an option (known: {})", known.join(", "))));
+        }
+    }
+    Ok(())
+}
+
+fn parse_options(options: &JsValue) -> Result<Options, JsValue> {
+    check_keys(options, "options", &OPTION_KEYS)?;
+    if !(options.is_undefined() || options.is_null()) {
+        check_keys(
+            &Reflect::get(options, &"params".into()).unwrap_or(JsValue::UNDEFINED),
+            "options.params",
+            &PARAM_KEYS,
+        )?;
+    }
+    let raw: OptionsJs = if options.is_undefined() || options.is_null() {
+        OptionsJs::default()
+    } else {
+        serde_wasm_bindgen::from_value(options.clone()).map_err(|e| coded("BAD_OPTION", format!("options: {e}")))?
+    };
+    let facts = if raw.facts.is_some() {
+        Reflect::get(options, &"facts".into()).unwrap_or(JsValue::UNDEFINED)
+    } else {
+        JsValue::UNDEFINED
+    };
+    let method = match raw.method.as_deref() {
+        None => Method::Rpg360,
+        Some(m) => m.parse().map_err(|e: String| coded("BAD_OPTION", format!("options.method: {e}")))?,
+    };
+    let backend = match raw.backend.as_deref() {
+        None => BackendChoice::Auto,
+        Some(b) => b.parse().map_err(|e: String| coded("BAD_OPTION", format!("options.backend: {e}")))?,
+    };
+    let params = raw.params.unwrap_or_default().apply();
+    params.validate().map_err(|e| coded("BAD_OPTION", format!("options.params: {e}")))?;
+    if raw.face_size == Some(0) {
+        return Err(coded("BAD_OPTION", "options.faceSize must be a positive number of pixels"));
+    }
+    Ok(Options {
+        method,
+        face_size: raw.face_size,
+        backend,
+        facts,
+        params,
+        max_pixels: raw.max_pixels.unwrap_or(DEFAULT_MAX_PIXELS),
+    })
+}
+
+fn check_pixels(width: usize, height: usize, max_pixels: usize) -> Result<(), JsValue> {
+    if width.saturating_mul(height) > max_pixels {
+        return Err(coded(
+            "TOO_LARGE",
+            format!(
+                "the panorama is {width}×{height} = {} pixels, more than the limit of {max_pixels} (options.maxPixels); downscale it first",
+                width * height
+            ),
+        ));
+    }
+    Ok(())
+}
+
+/// The panorama: encoded PNG/JPEG bytes, or `{ width, height, data }` RGBA (an ImageData).
+fn panorama_from_js(image: &JsValue, max_pixels: usize) -> Result<Image<[f32; 3]>, JsValue> {
+    if let Some(bytes) = bytes_of(image) {
+        // Read the size from the header first: a huge panorama is refused before it is decoded.
+        let reader = image::ImageReader::new(std::io::Cursor::new(&bytes))
+            .with_guessed_format()
+            .map_err(|e| coded("BAD_IMAGE", format!("cannot read the image: {e}")))?;
+        if reader.format().is_none() {
+            return Err(coded("BAD_IMAGE", "the image bytes are not a PNG or JPEG file"));
+        }
+        let (w, h) = reader.into_dimensions().map_err(|e| {
+            coded("BAD_IMAGE", format!("cannot decode the image: {e} (is the file a complete PNG or JPEG?)"))
+        })?;
+        check_pixels(w as usize, h as usize, max_pixels)?;
+        return crate::io::decode_panorama(&bytes).map_err(lib_err);
+    }
+    let get = |k: &str| Reflect::get(image, &k.into()).ok().filter(|v| !v.is_undefined());
+    let (Some(w), Some(h), Some(data)) = (get("width"), get("height"), get("data")) else {
+        return Err(coded(
+            "BAD_IMAGE",
+            "image must be the bytes of a PNG/JPEG (Uint8Array or ArrayBuffer) or an ImageData-like { width, height, data }",
+        ));
+    };
+    let (w, h) = (w.as_f64().unwrap_or(0.0) as usize, h.as_f64().unwrap_or(0.0) as usize);
+    check_pixels(w, h, max_pixels)?;
+    ErpGrid::new(w, h).map_err(lib_err)?;
+    let data: Vec<u8> = if data.is_instance_of::<js_sys::Uint8ClampedArray>() {
+        js_sys::Uint8ClampedArray::from(data).to_vec()
+    } else if data.is_instance_of::<Uint8Array>() {
+        Uint8Array::from(data).to_vec()
+    } else {
+        return Err(coded("BAD_IMAGE", "image.data must be a Uint8Array or Uint8ClampedArray of RGBA bytes"));
+    };
+    if data.len() != w * h * 4 {
+        return Err(coded(
+            "BAD_IMAGE",
+            format!("image.data holds {} bytes, but {w}×{h} RGBA needs {}", data.len(), w * h * 4),
+        ));
+    }
+    let pixels = data.chunks_exact(4).map(|p| [p[0], p[1], p[2]].map(|c| c as f32 / 255.0)).collect();
+    Ok(Image { width: w, height: h, pixels })
+}
+
+fn bytes_of(v: &JsValue) -> Option<Vec<u8>> {
+    if v.is_instance_of::<Uint8Array>() {
+        Some(Uint8Array::from(v.clone()).to_vec())
+    } else if v.is_instance_of::<js_sys::ArrayBuffer>() {
+        Some(Uint8Array::new(v).to_vec())
+    } else {
+        None
+    }
+}
+
+/// Reports to the JS callback, awaits its answer, and times the stages.
+struct JsSink {
+    callback: Option<js_sys::Function>,
+    thrown: Option<JsValue>,
+    current: Option<(&'static str, web_time::Instant)>,
+    timings: Vec<(&'static str, f64)>,
+}
+
+impl JsSink {
+    fn new(callback: Option<js_sys::Function>) -> Self {
+        Self { callback, thrown: None, current: None, timings: Vec::new() }
+    }
+
+    fn close_stage(&mut self) {
+        if let Some((name, t)) = self.current.take() {
+            let secs = t.elapsed().as_secs_f64();
+            match self.timings.iter_mut().find(|(n, _)| *n == name) {
+                Some((_, s)) => *s += secs,
+                None => self.timings.push((name, secs)),
+            }
+        }
+    }
+
+    fn finish(mut self) -> Vec<(&'static str, f64)> {
+        self.close_stage();
+        let total = self.timings.iter().map(|(_, s)| s).sum();
+        self.timings.push(("total", total));
+        self.timings
+    }
+
+    /// The error to reject with when the run stopped: what the callback threw, else CANCELLED.
+    fn stop_error(&mut self, e: JsValue) -> JsValue {
+        self.thrown.take().unwrap_or(e)
+    }
+}
+
+impl ProgressSink for JsSink {
+    async fn report(&mut self, stage: Stage) -> ControlFlow<()> {
+        if self.current.map(|(n, _)| n) != Some(stage.name()) {
+            self.close_stage();
+            if stage != Stage::Done {
+                self.current = Some((stage.name(), web_time::Instant::now()));
+            }
+        }
+        let Some(f) = &self.callback else { return ControlFlow::Continue(()) };
+        let (done, total) = stage.fraction();
+        let info = Object::new();
+        if let Stage::Solve(p) = stage {
+            let _ = Reflect::set(&info, &"level".into(), &(p.level as f64).into());
+            let _ = Reflect::set(&info, &"levels".into(), &(p.levels as f64).into());
+            let _ = Reflect::set(&info, &"loss".into(), &p.loss.into());
+        }
+        let args = js_sys::Array::of4(&stage.name().into(), &(done as f64).into(), &(total as f64).into(), &info);
+        let answer = match f.apply(&JsValue::NULL, &args) {
+            Ok(v) => v,
+            Err(e) => {
+                self.thrown = Some(e);
+                return ControlFlow::Break(());
+            }
+        };
+        let answer = match answer.dyn_into::<js_sys::Promise>() {
+            Ok(p) => match wasm_bindgen_futures::JsFuture::from(p).await {
+                Ok(v) => v,
+                Err(_) => return ControlFlow::Break(()),
+            },
+            Err(v) => v,
+        };
+        if answer == JsValue::FALSE {
+            ControlFlow::Break(())
+        } else {
+            ControlFlow::Continue(())
+        }
+    }
+}
+
+async fn open_backend(method: Method, choice: BackendChoice) -> Result<SolverBackend, JsValue> {
+    if method != Method::Rpg360 {
+        return Ok(SolverBackend::cpu("this method has no optimisation"));
+    }
+    SolverBackend::select(choice).await.map_err(lib_err)
+}
+
+fn cancelled() -> JsValue {
+    coded("CANCELLED", "cancelled")
+}
+
+/// The full pipeline on a panorama with a user-supplied ONNX model (docs/wasm-api.md).
+#[wasm_bindgen(js_name = estimateDepth)]
+pub async fn estimate_depth(
+    image: JsValue,
+    model: JsValue,
+    options: JsValue,
+    on_progress: Option<js_sys::Function>,
+) -> Result<RefineOutput, JsValue> {
+    let opts = parse_options(&options)?;
+    let mut sink = JsSink::new(on_progress);
+    let stop = |sink: &mut JsSink, e: JsValue| sink.stop_error(e);
+    if sink.report(Stage::Decode).await.is_break() {
+        return Err(stop(&mut sink, cancelled()));
+    }
+    let rgb = panorama_from_js(&image, opts.max_pixels)?;
+    let model_bytes = bytes_of(&model)
+        .ok_or_else(|| coded("BAD_MODEL", "model must be the bytes of an ONNX file (Uint8Array or ArrayBuffer)"))?;
+    let face_size = opts.face_size.unwrap_or(rgb.width / 4);
+    let facts = facts_from_js(&opts.facts)
+        .map_err(|e| coded("BAD_OPTION", String::from(js_sys::Error::from(JsValue::from(e)).message())))?;
+    let manifest = crate::model::Manifest::bundled();
+    let (spec, sha) = crate::model::resolve_spec(&model_bytes, &manifest, &facts).map_err(lib_err)?;
+    let depth_model = crate::model::DepthModel::load(&model_bytes, spec, sha, face_size).map_err(lib_err)?;
+    drop(model_bytes);
+    let backend = open_backend(opts.method, opts.backend).await?;
+    let out = crate::pipeline::run_pipeline_with(
+        &backend,
+        &rgb,
+        &depth_model,
+        face_size,
+        opts.method,
+        &opts.params,
+        &mut sink,
+    )
+    .await;
+    let out = match out {
+        Ok(o) => o,
+        Err(e) => {
+            let e = lib_err(e);
+            return Err(stop(&mut sink, e));
+        }
+    };
+    let _ = sink.report(Stage::Done).await;
+    Ok(output_of(out.refined, rgb, sink.finish()))
+}
+
+/// Bring-your-own per-face predictions (docs/wasm-api.md).
+#[wasm_bindgen(js_name = refineFacesWith)]
+pub async fn refine_faces_with(
+    image: JsValue,
+    depth_faces: Vec<js_sys::Float32Array>,
+    normal_faces: Option<Vec<js_sys::Float32Array>>,
+    options: JsValue,
+    on_progress: Option<js_sys::Function>,
+) -> Result<RefineOutput, JsValue> {
+    let opts = parse_options(&options)?;
+    let mut sink = JsSink::new(on_progress);
+    if sink.report(Stage::Decode).await.is_break() {
+        return Err(sink.stop_error(cancelled()));
+    }
+    let rgb = panorama_from_js(&image, opts.max_pixels)?;
+    let as_option = |e: JsError| coded("BAD_OPTION", String::from(js_sys::Error::from(JsValue::from(e)).message()));
+    let (size, depth) = faces_from_js("refineFacesWith depth", &depth_faces, 1).map_err(as_option)?;
+    let z_depth_m: FaceSet<f32> =
+        std::array::from_fn(|c| Image { width: size, height: size, pixels: depth[c].clone() });
+    let normals_cam = match normal_faces {
+        None => None,
+        Some(n) => {
+            let (nsize, data) = faces_from_js("refineFacesWith normals", &n, 3).map_err(as_option)?;
+            if nsize != size {
+                return Err(coded(
+                    "BAD_OPTION",
+                    format!("normals are {nsize}×{nsize} per face but depth is {size}×{size}"),
+                ));
+            }
+            Some(std::array::from_fn(|c| Image {
+                width: size,
+                height: size,
+                pixels: data[c].chunks_exact(3).map(|v| glam::Vec3::new(v[0], v[1], v[2])).collect(),
+            }))
+        }
+    };
+    let preds = FacePredictions { z_depth_m, normals_cam };
+    let backend = open_backend(opts.method, opts.backend).await?;
+    let r = match refine_with(&backend, &rgb, &preds, opts.method, &opts.params, &mut sink).await {
+        Ok(r) => r,
+        Err(e) => {
+            let e = lib_err(e);
+            return Err(sink.stop_error(e));
+        }
+    };
+    let _ = sink.report(Stage::Done).await;
+    Ok(output_of(r, rgb, sink.finish()))
+}
+
+/// Whether `backend: 'auto'` would use WebGPU here, and why: `{ webgpu, reason }`.
+#[wasm_bindgen(js_name = backendInfo)]
+pub async fn backend_info() -> Result<JsValue, JsValue> {
+    let b = SolverBackend::select(BackendChoice::Auto).await.map_err(lib_err)?;
+    let obj = Object::new();
+    let adapter = b.gpu_adapter().map(str::to_string);
+    Reflect::set(&obj, &"webgpu".into(), &adapter.is_some().into())?;
+    let reason = match adapter {
+        Some(a) => format!("WebGPU adapter {a}"),
+        None => b.cpu_reason().to_string(),
+    };
+    Reflect::set(&obj, &"reason".into(), &reason.into())?;
+    Ok(obj.into())
+}
