@@ -6,5 +6,5 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 command -v wasm-pack >/dev/null 2>&1 || bash scripts/setup.sh
 out=target/wasm-pkg
-wasm-pack build --release --target web --out-dir "$out" --out-name rpg360 --no-pack -- --locked --features "${RPG360_WASM_FEATURES:-onnx}" >&2
+wasm-pack build --release --target web --out-dir "$out" --out-name rpg360 --no-pack -- --locked --features "${RPG360_WASM_FEATURES:-onnx,gpu}" >&2
 ls -l "$out" >&2

@@ -12,6 +12,11 @@ command -v node >/dev/null 2>&1 || need_apt+=(nodejs)
 command -v npm >/dev/null 2>&1 || need_apt+=(npm)
 command -v tar >/dev/null 2>&1 || need_apt+=(tar)
 command -v cc >/dev/null 2>&1 || need_apt+=(build-essential)
+# Software Vulkan (lavapipe) for the native GPU-solver tests; Chromium + chromedriver for the
+# browser tests (WebGPU through SwiftShader, which ships inside Chromium).
+[ -e /usr/share/vulkan/icd.d/lvp_icd.x86_64.json ] || [ -n "$(ls /usr/share/vulkan/icd.d/lvp_icd* 2>/dev/null)" ] || need_apt+=(mesa-vulkan-drivers libvulkan1)
+command -v chromium >/dev/null 2>&1 || need_apt+=(chromium)
+command -v chromedriver >/dev/null 2>&1 || need_apt+=(chromium-driver)
 if [ ${#need_apt[@]} -gt 0 ]; then
   log "apt-get install ${need_apt[*]}"
   apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq "${need_apt[@]}"
@@ -26,5 +31,9 @@ if [ "$have_wb" != "$WASM_BINDGEN_VERSION" ] || ! command -v wasm-bindgen-test-r
   log "cargo install wasm-bindgen-cli $WASM_BINDGEN_VERSION (a few minutes, once)"
   # Not --locked: the registry mirror lacks a pinned transitive version (shared/TOOLCHAIN.md).
   cargo install wasm-bindgen-cli --version "$WASM_BINDGEN_VERSION"
+fi
+if ! command -v wasm-pack >/dev/null 2>&1; then
+  log "cargo install wasm-pack (about 2.5 minutes, once)"
+  cargo install wasm-pack --locked
 fi
 log "ready: $(rustc --version), wasm-bindgen $(wasm-bindgen --version | awk '{print $2}'), node $(node --version)"

@@ -20,9 +20,20 @@ cargo clippy --locked --all-targets --target wasm32-unknown-unknown -- -D warnin
 step "fetch and verify the default model (rpg360 setup)"
 cargo run --locked --quiet -- setup
 
-step "native tests"
-cargo test --locked
+# lavapipe and headless Chromium write nothing there, but complain when it is unset.
+export XDG_RUNTIME_DIR="${XDG_RUNTIME_DIR:-$(mktemp -d)}"
 
-step "wasm-bindgen tests in headless Node"
+step "native tests (the GPU solver on lavapipe: a missing adapter fails instead of skipping)"
+RPG360_REQUIRE_GPU=1 cargo test --locked
+
+step "wasm-bindgen tests in headless Node (CPU path)"
 CARGO_TARGET_WASM32_UNKNOWN_UNKNOWN_RUNNER=wasm-bindgen-test-runner \
   cargo test --locked --target wasm32-unknown-unknown --test web_node
+
+step "wasm-bindgen tests in headless Chromium (WebGPU on SwiftShader, webdriver.json)"
+log=$(mktemp)
+WASM_BINDGEN_USE_BROWSER=1 WASM_BINDGEN_TEST_TIMEOUT=300 \
+  CARGO_TARGET_WASM32_UNKNOWN_UNKNOWN_RUNNER=wasm-bindgen-test-runner \
+  cargo test --locked --target wasm32-unknown-unknown --test web_browser 2>&1 | tee "$log"
+# Without the browser switch the runner runs 0 tests and exits 0 (TOOLCHAIN.md): refuse that.
+grep -Eq 'test result: ok\. [1-9][0-9]* passed' "$log" || { echo "no browser test ran" >&2; exit 1; }
