@@ -11,7 +11,9 @@
 # npm installs use the cache in ~/.cache/rpg360/npm (--prefer-offline; RPG360_NPM_CACHE=DIR for
 # another), so warm runs are quick;
 # the FastDepth model comes from $RPG360_MODEL_DIR or ~/.cache/rpg360/models (made by
-# `cargo run -- setup` when missing). RPG360_NPM_KEEP=1 keeps the temporary project.
+# `cargo run -- setup` when missing). RPG360_NPM_KEEP=1 keeps the temporary project;
+# RPG360_NPM_TEST_REGISTRY=0 skips the one check that downloads FastDepth by id from the npm
+# registry (loadModel('fastdepth')); RPG360_NPM_TEST_WEBGPU=1 adds a Chromium run on WebGPU.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 root=$(pwd)
@@ -54,7 +56,8 @@ npm install --prefer-offline --no-audit --no-fund --loglevel=error --cache "$npm
 cp "$root"/tests/npm/{node_test.mjs,usage.ts,usage_raw.ts,browser_check.mjs} .
 
 step "Node test"
-node node_test.mjs "$model" "$root/tests/assets/panoramas/da2_b0.png" | tee node_test.log
+RPG360_NPM_TEST_REGISTRY=${RPG360_NPM_TEST_REGISTRY:-1} \
+  node node_test.mjs "$model" "$root/tests/assets/panoramas/da2_b0.png" | tee node_test.log
 pipeline_s=$(awk '/^PIPELINE_SECONDS/ {print $2}' node_test.log)
 
 step "tsc --noEmit --strict: usage.ts as nodenext and as bundler; usage_raw.ts (rpg360/raw)"
@@ -75,5 +78,10 @@ ls example/dist/assets >&2
 step "headless Chromium"
 mkdir -p "$root/target/npm-test"
 node browser_check.mjs example/dist '?auto=1&width=512&faceSize=128' "$root/target/npm-test/example.png"
+if [ "${RPG360_NPM_TEST_WEBGPU:-}" = 1 ]; then
+  # the WebGPU solver through the package, on Chromium's SwiftShader: about 3 min on 2 cores
+  step "headless Chromium with WebGPU (backend=webgpu)"
+  RPG360_WEBGPU=1 node browser_check.mjs example/dist '?auto=1&width=512&faceSize=128&backend=webgpu' "$root/target/npm-test/example-webgpu.png"
+fi
 
 step "all passed (Node pipeline ${pipeline_s} s; screenshot target/npm-test/example.png)"

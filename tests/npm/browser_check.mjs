@@ -56,6 +56,8 @@ const browser = await chromium.launch({
     '--disable-sync',
     '--no-first-run',
     '--disable-default-apps',
+    // RPG360_WEBGPU=1: WebGPU (SwiftShader, inside Chromium) so that backend 'auto' can pick it
+    ...(process.env.RPG360_WEBGPU === '1' ? ['--enable-unsafe-webgpu', '--enable-features=Vulkan', '--use-angle=swiftshader'] : []),
   ],
 });
 let failed = false;
@@ -91,7 +93,9 @@ try {
   const seconds = ((Date.now() - t0) / 1000).toFixed(1);
   const statusText = await page.textContent('#status');
   console.log(`[browser_check] state ${state} after ${seconds} s:\n${statusText}`);
-  if (state !== 'done') throw new Error(`the example did not draw a depth map: ${statusText}`);
+  const problems = [];
+  if (foreign.length) problems.push(`requests left the origin: ${foreign.join(', ')}`);
+  if (state !== 'done') throw new Error([`the example did not draw a depth map: ${statusText}`, ...problems].join('; '));
 
   // the canvas: the panorama's size, and a real picture (many colours, few blank pixels)
   const px = await page.evaluate(() => {
@@ -107,14 +111,12 @@ try {
   });
   console.log(`[browser_check] canvas ${px.width}×${px.height}, ${px.colours} colours, ${px.blank} blank pixels, median ${px.median.toFixed(2)} m, backend ${px.backend}`);
   if (shot) await writeFile(shot, await page.screenshot({ fullPage: true }));
-  const problems = [];
   const want = Number(new URLSearchParams(query).get('width') || 1024);
   if (px.width !== want || px.height !== want / 2) problems.push(`canvas is ${px.width}×${px.height}, expected ${want}×${want / 2}`);
   if (px.blank > 0.01 * px.width * px.height) problems.push(`${px.blank} blank pixels`);
   if (px.colours < 50) problems.push(`only ${px.colours} colours: not a depth map`);
   if (!(px.median > 0.3 && px.median < 10)) problems.push(`median depth ${px.median} m is not within 0.3–10 m`);
   if (errors.length) problems.push(`page errors: ${errors.join(' | ')}`);
-  if (foreign.length) problems.push(`requests left the origin: ${foreign.join(', ')}`);
   const offOrigin = requests.filter((u) => !(u.startsWith(origin + '/') || u.startsWith('data:') || u.startsWith('blob:')));
   if (offOrigin.length) problems.push(`requests left the origin: ${offOrigin.join(', ')}`);
   if (!served.some((s) => s.startsWith('200 ') && s.endsWith('.wasm'))) problems.push(`no .wasm was served: ${served.join(', ')}`);
