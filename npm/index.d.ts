@@ -89,7 +89,7 @@ export type Backend = 'auto' | 'webgpu' | 'cpu';
 
 export type Stage = 'decode' | 'split' | 'inference' | 'prepare' | 'align' | 'solve' | 'done';
 
-/** Extra progress details; `solve` reports the optimisation level and the current loss. */
+/** Extra progress details (an empty object except in `solve`: the level and the current loss). */
 export interface ProgressInfo {
   level?: number;
   levels?: number;
@@ -101,7 +101,7 @@ export interface ProgressInfo {
  * Called as the run goes on. `inference`: done = faces finished of 6; `solve`: done = iteration
  * of `total` in the current level. Throwing from it cancels the run with that error.
  */
-export type ProgressCallback = (stage: Stage, done: number, total: number, info?: ProgressInfo) => void;
+export type ProgressCallback = (stage: Stage, done: number, total: number, info: ProgressInfo) => void;
 
 /** Solver parameters (METHOD.md); every one is optional and has the paper's default. */
 export interface SolverParams {
