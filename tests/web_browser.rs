@@ -75,3 +75,44 @@ async fn webgpu_and_cpu_solvers_agree_in_the_browser() {
     }
     assert!((get_f64(&ma, "abs_rel") - get_f64(&mb, "abs_rel")).abs() * 100.0 < 0.5, "{report}");
 }
+
+/// Issue 4's browser measurement (not a test): the full schedule through WebGPU and through the
+/// wasm CPU solver at 1024×512 and 2048×1024. Run by hand, in release:
+/// `WASM_BINDGEN_USE_BROWSER=1 WASM_BINDGEN_TEST_TIMEOUT=1800 cargo test --release --target
+/// wasm32-unknown-unknown --test web_browser -- --ignored --nocapture`
+#[wasm_bindgen_test]
+#[ignore]
+async fn bench_solver_webgpu_vs_wasm_cpu() {
+    use rpg360::synth::{simulate_model, ModelErrors, RoomScene};
+    for width in [1024usize, 2048] {
+        let scene = RoomScene::random(1);
+        let erp = scene.render_erp(rpg360::ErpGrid::new(width, width / 2).unwrap());
+        let png = rpg360::io::encode_png_rgb(&erp.rgb).unwrap();
+        let sim =
+            simulate_model(&scene.render_faces(rpg360::CubeFace::new(width / 4).unwrap()), &ModelErrors::default(), 1);
+        let depth: Vec<js_sys::Float32Array> =
+            (0..6).map(|c| js_sys::Float32Array::from(sim.z_depth_m[c].pixels.as_slice())).collect();
+        let image: JsValue = js_sys::Uint8Array::from(png.as_slice()).into();
+        for backend in ["webgpu", "cpu"] {
+            let options = obj(&[("backend", backend.into())]);
+            let out = match refine_faces_with(image.clone(), depth.clone(), None, options, None).await {
+                Ok(o) => o,
+                Err(e) => panic!("{backend}: {}", String::from(e.unchecked_into::<js_sys::Error>().message())),
+            };
+            let levels = js_sys::Array::from(&out.levels().unwrap());
+            let per_it: Vec<String> = levels
+                .iter()
+                .map(|l| format!("{:.2}", 1e3 * get_f64(&l, "seconds") / get_f64(&l, "iterations").max(1.0)))
+                .collect();
+            let line = format!(
+                "| {width}×{} | {} | {} | solve {:.2} s | {} |",
+                width / 2,
+                out.backend(),
+                per_it.join(" | "),
+                get_f64(&out.timings(), "solve"),
+                out.backend_reason()
+            );
+            web_sys::console::log_1(&line.into());
+        }
+    }
+}

@@ -238,6 +238,7 @@ pub struct RefineOutput {
     merged_depth: Vec<f32>,
     face_index: Vec<u8>,
     timings: Vec<(&'static str, f64)>,
+    levels: Vec<crate::optim::LevelLog>,
 }
 
 impl std::fmt::Debug for RefineOutput {
@@ -323,6 +324,11 @@ impl RefineOutput {
         }
         obj.into()
     }
+    /// The solver's levels: `[{ level, width, iterations, seconds, loss: [[iteration, total,
+    /// planar, depth, normal], …] }]` (empty unless the method is rpg360).
+    pub fn levels(&self) -> Result<JsValue, JsError> {
+        serde_wasm_bindgen::to_value(&self.levels).map_err(js_err)
+    }
     /// The point cloud as binary PLY (right-handed y-up, metres, with colour and normals).
     #[wasm_bindgen(js_name = pointsPly)]
     pub fn points_ply(&self) -> Result<Vec<u8>, JsError> {
@@ -365,6 +371,7 @@ fn output_of(r: crate::optim::RefineResult, rgb: Image<[f32; 3]>, timings: Vec<(
         normals_image: r.normals_world,
         merged_depth: r.merged_depth_m.pixels,
         face_index: r.face_index.pixels,
+        levels: r.levels,
         timings,
     }
 }
