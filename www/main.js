@@ -242,6 +242,16 @@ function factsFromForm() {
   return Object.keys(facts).length ? facts : undefined;
 }
 
+function iterationsFromForm() {
+  const v = $('iterations').value.trim();
+  if (!v) return undefined;
+  const a = v.split(/[\s,]+/).map(Number);
+  if (a.length !== 3 || a.some((x) => !Number.isInteger(x) || x < 1)) {
+    throw Object.assign(new Error(`Iterations per level needs three whole numbers ≥ 1 (coarse, middle, full size), e.g. 300,150,30; got "${v}"`), { code: 'BAD_OPTION' });
+  }
+  return a;
+}
+
 // ---------------------------------------------------------------- running
 function requestRun() {
   if (state.running) {
@@ -275,6 +285,8 @@ async function startRun() {
     }
     if (state.running?.id !== id) return; // cancelled meanwhile
     const options = { method: el.method.value, backend: el.backend.value };
+    const iterations = iterationsFromForm();
+    if (iterations) options.params = { iterations };
     const facts = useFile ? factsFromForm() : undefined;
     if (facts) options.facts = facts;
     state.running.posted = performance.now();

@@ -22,6 +22,10 @@ const SITE = path.resolve(args.site ?? '../../target/www-site');
 const OUT = path.resolve(args.out ?? 'out');
 const MODES = args.mode === 'both' || !args.mode ? ['webgpu', 'cpu'] : [args.mode];
 const RUN_TIMEOUT = Number(args['run-timeout'] ?? 600) * 1000;
+// Solver iterations per level typed into the page, per mode ('' = the method's 300,150,30).
+// The WebGPU solver on headless Chromium runs on SwiftShader (a CPU emulation of a GPU), about
+// 1 s per iteration at 1024×512, so that mode uses a short schedule by default.
+const ITERATIONS = { webgpu: args['gpu-iterations'] ?? '12,6,3', cpu: args['cpu-iterations'] ?? '' };
 const CSP = "default-src 'self'; script-src 'self' 'wasm-unsafe-eval'; worker-src 'self'; connect-src 'self'; img-src 'self' blob: data:; style-src 'self'";
 
 fs.mkdirSync(OUT, { recursive: true });
@@ -221,6 +225,9 @@ async function runMode(mode) {
     check(cspMeta === CSP, 'index.html carries the CSP meta tag');
 
     // ---- the main run: 1024×512, FastDepth from the file input
+    figures.iterations = ITERATIONS[mode] || '300,150,30';
+    if (ITERATIONS[mode]) await page.fill('#iterations', ITERATIONS[mode]);
+    log(`       solver iterations per level: ${figures.iterations}`);
     await page.setInputFiles('#model-input', file('fastdepth.onnx', 'application/octet-stream', modelBytes));
     let before = await lastRunId(page);
     const nReq = requests.length;
@@ -252,6 +259,8 @@ async function runMode(mode) {
     check(['decode', 'split', 'inference', 'prepare', 'align', 'solve'].every((k) => pr[k]?.calls > 0), 'progress reported for every stage', Object.keys(pr).join(','));
     check(pr.inference.done === 6 && pr.inference.total === 6, 'inference progress counts 6 faces', JSON.stringify(pr.inference));
     check(pr.solve.levels.length >= 2 && pr.solve.total > 0, 'solve progress per level with its iteration count', JSON.stringify(pr.solve));
+    const want = figures.iterations.split(',').map(Number);
+    check(pr.solve.total === want[want.length - 1] && pr.solve.done === pr.solve.total, 'the last level ran its iterations (as set on the page)', JSON.stringify(pr.solve));
     check(res.before && Number.isFinite(res.before.median), 'before-alignment depth (mergedDepthM) is available');
     const bodyText = await page.locator('#backend-ran').textContent();
     check(bodyText.includes(res.backendReason), 'backend and reason are on the page');
@@ -293,9 +302,9 @@ async function runMode(mode) {
     if (mode === 'webgpu' && hasGpu) {
       // Headless SwiftShader cannot present WebGPU to a canvas, so the visible view may be WebGL2;
       // the WebGPU renderer is still drawn and timed offscreen.
-      const g = await page.evaluate(() => window.rpg360BenchWebGPU(2));
+      const g = await page.evaluate(() => window.rpg360BenchWebGPU(1));
       figures.frameWebGPUOffscreen = g;
-      log(`       point cloud, WebGPU renderer offscreen: ${g.points} points, ${g.msPerFrame.toFixed(1)} ms per frame at ${g.canvas.join('×')} (2 frames)`);
+      log(`       point cloud, WebGPU renderer offscreen: ${g.points} points, ${g.msPerFrame.toFixed(1)} ms per frame at ${g.canvas.join('×')} (1 frame after a warm-up)`);
       check(g.renderer === 'webgpu' && g.points >= 512 * 1024 && g.msPerFrame > 0, 'the WebGPU renderer draws ≥ 512k points');
     }
     check(bench.points >= 512 * 1024, 'the point cloud has ≥ 512k points', String(bench.points));
@@ -376,7 +385,8 @@ async function runMode(mode) {
     await page.waitForFunction(() => document.getElementById('message').dataset.code === 'CANCELLED', null, { timeout: 60_000, polling: 20 });
     figures.cancelMs = Date.now() - tCancel;
     check(true, `cancel is honoured (${figures.cancelMs} ms)`);
-    check((await lastRunId(page)) === before, 'a cancelled run gives no result');
+    const afterCancel = await page.evaluate(() => ({ result: window.rpg360Result, state: document.body.dataset.state, run: !document.getElementById('run').disabled }));
+    check(afterCancel.result === null && afterCancel.state === 'idle' && afterCancel.run, 'a cancelled run gives no result and the page is ready again', JSON.stringify({ ...afterCancel, result: !!afterCancel.result }));
 
     // ---- bad input; the page keeps working
     await badInput(page, 'a text file as panorama', { pano: file('notes.txt', 'text/plain', Buffer.from('this is not an image\n'.repeat(50))), code: 'BAD_IMAGE' });
@@ -386,11 +396,20 @@ async function runMode(mode) {
       model: file('garbage.onnx', 'application/octet-stream', Buffer.from('not an onnx model at all\n'.repeat(100))),
       pano: file('pano512.png', 'image/png', pano512), code: 'BAD_MODEL',
     });
-    await page.setInputFiles('#model-input', file('fastdepth.onnx', 'application/octet-stream', modelBytes));
+    // The next try arrives by drag and drop: the model and the panorama in one drop.
     before = await lastRunId(page);
-    await page.setInputFiles('#pano-input', file('pano512.png', 'image/png', pano512));
+    const dt = await page.evaluateHandle(({ model, pano }) => {
+      const bytes = (b64) => Uint8Array.from(atob(b64), (c) => c.charCodeAt(0));
+      const d = new DataTransfer();
+      d.items.add(new File([bytes(model)], 'fastdepth.onnx', { type: 'application/octet-stream' }));
+      d.items.add(new File([bytes(pano)], 'pano512.png', { type: 'image/png' }));
+      return d;
+    }, { model: modelBytes.toString('base64'), pano: pano512.toString('base64') });
+    await page.dispatchEvent('#drop', 'drop', { dataTransfer: dt });
     const again = await waitResult(page, before);
-    check(again.width === 512 && again.median > 0.3 && again.median < 10, 'after the bad inputs the next try works (512×256)', JSON.stringify({ w: again.width, m: again.median }));
+    check(again.width === 512 && again.median > 0.3 && again.median < 10, 'after the bad inputs the next try (dropped model + panorama, 512×256) works', JSON.stringify({ w: again.width, m: again.median }));
+    const modelName = await page.locator('#model-name').textContent();
+    check(/fastdepth\.onnx/.test(modelName), 'the dropped .onnx became the model', modelName);
     const msgHidden = await page.locator('#message').isHidden();
     check(msgHidden, 'the error message is cleared by a good run');
 
@@ -453,7 +472,7 @@ fs.writeFileSync(path.join(OUT, 'summary.json'), JSON.stringify(summary, null, 2
 log('\n== figures');
 for (const [mode, f] of Object.entries(summary.modes)) {
   if (f.error) { log(`  ${mode}: failed (${f.error})`); continue; }
-  log(`  ${mode}: input → result at 1024×512 with FastDepth ${f.inputToResultMs} ms (backend ${f.backend}; stages ${JSON.stringify(f.timings)}); point cloud ${f.frame.points} points ${f.frame.msPerFrame.toFixed(1)} ms/frame at ${f.frame.canvas.join('×')}; sample with the bundled model ${f.sampleMs} ms`);
+  log(`  ${mode}: input → result at 1024×512 with FastDepth ${f.inputToResultMs} ms (backend ${f.backend}, iterations ${f.iterations}; stages ${JSON.stringify(f.timings)}); point cloud ${f.frame.points} points ${f.frame.msPerFrame.toFixed(1)} ms/frame at ${f.frame.canvas.join('×')}; sample with the bundled model ${f.sampleMs} ms`);
 }
 log(`\n${checks} checks, ${failures} failed${ok ? '' : ' (a mode stopped at its first failure)'}`);
 process.exit(ok ? 0 : 1);
