@@ -280,6 +280,23 @@ err = await (estimateDepth(room, { ...small, onProgress: (s) => { if (s === 'pre
 assert.equal(err, boom, 'an error thrown by onProgress is what the run rejects with');
 ok('a throwing onProgress cancels the run with its own error');
 
+// ------------------------------------------------------------------ two runs at once
+{
+  const other = rpg.synthRoom(5, 256);
+  const opts = { model: modelBytes, faceSize: 64, params: { iterations: [10, 10, 10] } };
+  const alone = [await estimateDepth(room, opts), await estimateDepth(other, opts)];
+  const order = [];
+  const both = await Promise.all([
+    estimateDepth(room, { ...opts, onProgress: () => order.push('a') }),
+    estimateDepth(other, { ...opts, onProgress: () => order.push('b') }),
+  ]);
+  const switches = order.slice(1).filter((x, i) => x !== order[i]).length;
+  assert.ok(switches >= 2, `the two runs interleave (${switches} switches)`);
+  for (let k = 0; k < 2; k++) assert.deepEqual(both[k].depth, alone[k].depth, `run ${k} alone and interleaved agree`);
+  for (const r of [...alone, ...both]) r.free();
+  ok(`two estimateDepth runs at once interleave (${switches} switches) and match the runs alone`);
+}
+
 // ------------------------------------------------------------------ refineFaces (bring your own faces)
 // Six faces of constant z-depth 2 m make a cube of half-size 2 m around the camera: radial depth
 // is 2 m at the face centres and 2·√3 m toward the corners.
