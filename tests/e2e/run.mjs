@@ -134,20 +134,24 @@ async function waitState(page, states, timeout = RUN_TIMEOUT) {
   return page.evaluate(() => document.body.dataset.state);
 }
 
-async function waitResult(page, afterRunId, timeout = RUN_TIMEOUT) {
-  await page.waitForFunction((prev) => {
+/** What to compare with after an action: the last result's run id and the error count. */
+const marker = (page) => page.evaluate(() => ({ runId: window.rpg360Result?.runId ?? 0, errors: document.body.dataset.errors ?? '0' }));
+
+/** Waits for a result newer than `mark` (or a new error, which fails). */
+async function waitResult(page, mark, timeout = RUN_TIMEOUT) {
+  await page.waitForFunction((m) => {
     const s = document.body.dataset.state;
-    return s === 'error' || (s === 'done' && window.rpg360Result && window.rpg360Result.runId > prev);
-  }, afterRunId, { timeout, polling: 50 });
+    if (s === 'error' && (document.body.dataset.errors ?? '0') !== m.errors) return true;
+    return s === 'done' && window.rpg360Result && window.rpg360Result.runId > m.runId;
+  }, mark, { timeout, polling: 50 });
   const state = await page.evaluate(() => document.body.dataset.state);
-  if (state === 'error') {
+  if (state !== 'done') {
     const msg = await page.locator('#message').textContent();
     throw new Error(`the page reported an error instead of a result: ${msg}`);
   }
   return page.evaluate(() => window.rpg360Result);
 }
 
-const lastRunId = (page) => page.evaluate(() => window.rpg360Result?.runId ?? 0);
 const nextFrames = (page) => page.evaluate(() => new Promise((r) => requestAnimationFrame(() => requestAnimationFrame(r))));
 
 async function shot(page, selector, name) {
@@ -229,7 +233,7 @@ async function runMode(mode) {
     if (ITERATIONS[mode]) await page.fill('#iterations', ITERATIONS[mode]);
     log(`       solver iterations per level: ${figures.iterations}`);
     await page.setInputFiles('#model-input', file('fastdepth.onnx', 'application/octet-stream', modelBytes));
-    let before = await lastRunId(page);
+    let before = await marker(page);
     const nReq = requests.length;
     const tIn = Date.now();
     await page.setInputFiles('#pano-input', file('pano1024.png', 'image/png', pano1024));
@@ -266,6 +270,8 @@ async function runMode(mode) {
     check(bodyText.includes(res.backendReason), 'backend and reason are on the page');
     const timingRows = await page.locator('#timings tr').count();
     check(timingRows >= 7, 'timings table shown', String(timingRows));
+
+    await page.screenshot({ path: path.join(OUT, `${mode}-page.png`), fullPage: true });
 
     // ---- views
     const views = {};
@@ -377,7 +383,7 @@ async function runMode(mode) {
     figures.exports = files;
 
     // ---- cancel
-    before = await lastRunId(page);
+    before = await marker(page);
     await page.setInputFiles('#pano-input', file('pano1024.png', 'image/png', pano1024));
     await page.waitForFunction(() => [...document.querySelectorAll('#stages li.active')].some((li) => ['prepare', 'align', 'solve'].includes(li.dataset.stage)), null, { timeout: RUN_TIMEOUT, polling: 20 });
     const tCancel = Date.now();
@@ -397,7 +403,7 @@ async function runMode(mode) {
       pano: file('pano512.png', 'image/png', pano512), code: 'BAD_MODEL',
     });
     // The next try arrives by drag and drop: the model and the panorama in one drop.
-    before = await lastRunId(page);
+    before = await marker(page);
     const dt = await page.evaluateHandle(({ model, pano }) => {
       const bytes = (b64) => Uint8Array.from(atob(b64), (c) => c.charCodeAt(0));
       const d = new DataTransfer();
@@ -415,7 +421,7 @@ async function runMode(mode) {
 
     // ---- the sample with the bundled model (sha256-checked fetch)
     await page.check('input[name=model][value=bundled]');
-    before = await lastRunId(page);
+    before = await marker(page);
     const nReq2 = requests.length;
     const tS = Date.now();
     await page.click('#sample');
@@ -435,7 +441,7 @@ async function runMode(mode) {
     check((await page.evaluate(() => document.body.dataset.state)) === 'idle', 'offline reload: the app and the engine come from the service worker cache');
     await page.check('input[name=model][value=bundled]');
     await page.selectOption('#method', 'naive'); // the solver ran above; this checks the cached files
-    before = await lastRunId(page);
+    before = await marker(page);
     await page.click('#sample');
     const off = await waitResult(page, before);
     check(off.method === 'naive', 'the method choice reaches the engine', off.method);
