@@ -103,7 +103,13 @@ function onWorkerMessage(m) {
       if (state.running?.id === m.id) onProgress(m);
       break;
     case 'result':
-      if (state.running?.id === m.id) onResult(m);
+      if (state.running?.id !== m.id) break;
+      if (state.queued) {
+        // Finished before the cancel arrived, but the user has chosen a new input meanwhile.
+        state.running = null;
+        state.queued = false;
+        startRun();
+      } else onResult(m);
       break;
     case 'error':
       if (state.running?.id === m.id) {
@@ -279,9 +285,12 @@ async function startRun() {
     if (useFile) {
       if (!state.modelFile) throw Object.assign(new Error('"My own ONNX file" is selected but no model file was chosen'), { code: 'NO_MODEL' });
       model = state.modelFile.bytes;
+      markStage('model', `your file ${state.modelFile.name}`, 1);
     } else {
-      markStage('model', 'Fetching and checking the bundled model…');
+      markStage('model', 'fetching and checking the bundled model…');
+      const t = performance.now();
       model = await bundledModel();
+      markStage('model', `bundled FastDepth, sha256 checked — ${((performance.now() - t) / 1000).toFixed(2)} s`, 1);
     }
     if (state.running?.id !== id) return; // cancelled meanwhile
     const options = { method: el.method.value, backend: el.backend.value };
@@ -353,7 +362,13 @@ function markStage(key, detail, fraction) {
 function onProgress({ stage, done, total, info }) {
   const r = state.running;
   const now = performance.now();
-  if (stage !== r.lastStage) { r.lastStage = stage; r.stageStart = now; }
+  if (stage !== r.lastStage) {
+    // Close the previous stage's row with the time it took (as seen by the page).
+    const prev = r.lastStage && el.stages.querySelector(`li[data-stage="${r.lastStage}"] .detail`);
+    if (prev) prev.textContent = `${prev.textContent ? `${prev.textContent} — ` : ''}${((now - r.stageStart) / 1000).toFixed(2)} s`;
+    r.lastStage = stage;
+    r.stageStart = now;
+  }
   // A summary of what was reported, for the tests: calls, last done/total, solve levels seen.
   const seen = (r.seen[stage] ??= { calls: 0, done: 0, total: 0, levels: [] });
   seen.calls++; seen.done = done; seen.total = total;
@@ -364,7 +379,7 @@ function onProgress({ stage, done, total, info }) {
     const lv = info && info.levels ? `level ${info.level + 1}/${info.levels}, ` : '';
     const loss = info && Number.isFinite(info.loss) ? `, loss ${info.loss.toPrecision(4)}` : '';
     markStage(stage, `${lv}iteration ${done}/${total}${loss}`, total ? done / total : undefined);
-  } else markStage(stage, total ? `${done}/${total}` : '', total ? done / total : undefined);
+  } else markStage(stage, total > 1 ? `${done}/${total}` : '', total > 1 ? done / total : undefined);
 }
 
 // ---------------------------------------------------------------- results
