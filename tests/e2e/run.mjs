@@ -1,5 +1,6 @@
 // End-to-end test of the browser app in Debian's headless Chromium (playwright-core).
 //   node run.mjs --url http://127.0.0.1:PORT/ --site ../../target/www-site [--mode webgpu|cpu|both] [--out DIR]
+//                [--gpu-iterations 12,6,3] [--cpu-iterations ''] [--only-main]   (only-main: just time the main run)
 // Per mode (webgpu: --enable-unsafe-webgpu; cpu: without it) it loads the page, runs FastDepth on a
 // 1024×512 panorama through the file inputs, checks the depth statistics, screenshots every view
 // and checks it is not blank, downloads and parses every export, cancels a run, tries bad inputs
@@ -229,6 +230,8 @@ async function runMode(mode) {
     check(cspMeta === CSP, 'index.html carries the CSP meta tag');
 
     // ---- the main run: 1024×512, FastDepth from the file input
+    // With an adapter, ask for the WebGPU solver outright (auto may prefer the CPU on a software adapter).
+    if (mode === 'webgpu' && hasGpu) await page.selectOption('#backend', 'webgpu');
     figures.iterations = ITERATIONS[mode] || '300,150,30';
     if (ITERATIONS[mode]) await page.fill('#iterations', ITERATIONS[mode]);
     log(`       solver iterations per level: ${figures.iterations}`);
@@ -256,7 +259,8 @@ async function runMode(mode) {
     check(typeof res.backendReason === 'string' && res.backendReason.length > 5, 'the page shows why that backend ran', res.backendReason);
     if (mode === 'cpu') check(res.backend === 'cpu', 'without WebGPU the CPU solver ran');
     const info = await page.evaluate(() => document.getElementById('engine').textContent);
-    if (mode === 'webgpu' && /WebGPU available/.test(info)) check(res.backend === 'webgpu', 'backendInfo says WebGPU is available, and auto picked it');
+    if (mode === 'webgpu' && /WebGPU available/.test(info)) check(res.backend === 'webgpu', 'backendInfo says WebGPU is available, and the WebGPU solver ran');
+    if (mode === 'webgpu' && hasGpu) check(res.backend === 'webgpu', 'backend webgpu was asked for and ran', res.backendReason);
     const t = res.timings ?? {};
     check(['decode', 'split', 'inference', 'prepare', 'align', 'solve', 'total'].every((k) => Number.isFinite(t[k]) && t[k] >= 0), 'timings() has every stage');
     const pr = res.progress;
@@ -272,6 +276,7 @@ async function runMode(mode) {
     check(timingRows >= 7, 'timings table shown', String(timingRows));
 
     await page.screenshot({ path: path.join(OUT, `${mode}-page.png`), fullPage: true });
+    if (args['only-main']) { await context.close(); return figures; } // a measurement, not the test
 
     // ---- views
     const views = {};
@@ -398,6 +403,11 @@ async function runMode(mode) {
     await badInput(page, 'a text file as panorama', { pano: file('notes.txt', 'text/plain', Buffer.from('this is not an image\n'.repeat(50))), code: 'BAD_IMAGE' });
     await badInput(page, 'a 3:1 image', { pano: file('wide.png', 'image/png', pano3to1), code: 'BAD_ASPECT' });
     await badInput(page, 'a 6000×3000 panorama', { pano: file('huge.png', 'image/png', huge), code: 'TOO_LARGE' });
+    if (mode === 'cpu') {
+      await page.selectOption('#backend', 'webgpu');
+      await badInput(page, 'the WebGPU solver asked for without an adapter', { pano: file('pano512.png', 'image/png', pano512), code: 'GPU_UNAVAILABLE' });
+      await page.selectOption('#backend', 'auto');
+    }
     await badInput(page, 'a text file as model', {
       model: file('garbage.onnx', 'application/octet-stream', Buffer.from('not an onnx model at all\n'.repeat(100))),
       pano: file('pano512.png', 'image/png', pano512), code: 'BAD_MODEL',
@@ -478,7 +488,8 @@ fs.writeFileSync(path.join(OUT, 'summary.json'), JSON.stringify(summary, null, 2
 log('\n== figures');
 for (const [mode, f] of Object.entries(summary.modes)) {
   if (f.error) { log(`  ${mode}: failed (${f.error})`); continue; }
-  log(`  ${mode}: input → result at 1024×512 with FastDepth ${f.inputToResultMs} ms (backend ${f.backend}, iterations ${f.iterations}; stages ${JSON.stringify(f.timings)}); point cloud ${f.frame.points} points ${f.frame.msPerFrame.toFixed(1)} ms/frame at ${f.frame.canvas.join('×')}; sample with the bundled model ${f.sampleMs} ms`);
+  log(`  ${mode}: input → result at 1024×512 with FastDepth ${f.inputToResultMs} ms (backend ${f.backend}, iterations ${f.iterations}; stages ${JSON.stringify(f.timings)})` +
+    (f.frame ? `; point cloud ${f.frame.points} points ${f.frame.msPerFrame.toFixed(1)} ms/frame at ${f.frame.canvas.join('×')}; sample with the bundled model ${f.sampleMs} ms` : ''));
 }
 log(`\n${checks} checks, ${failures} failed${ok ? '' : ' (a mode stopped at its first failure)'}`);
 process.exit(ok ? 0 : 1);
