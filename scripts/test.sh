@@ -37,3 +37,12 @@ WASM_BINDGEN_USE_BROWSER=1 WASM_BINDGEN_TEST_TIMEOUT=300 \
   cargo test --locked --target wasm32-unknown-unknown --test web_browser 2>&1 | tee "$log"
 # Without the browser switch the runner runs 0 tests and exits 0 (TOOLCHAIN.md): refuse that.
 grep -Eq 'test result: ok\. [1-9][0-9]* passed' "$log" || { echo "no browser test ran" >&2; exit 1; }
+
+step "the wasm-pack package (release) that the app and the npm package import"
+bash scripts/build_wasm.sh
+
+step "the npm package: pack, install the tarball, Node pipeline, tsc, Vite example in Chromium"
+bash scripts/npm_test.sh
+
+step "the browser app: end to end in headless Chromium, with WebGPU and without"
+bash scripts/www_test.sh

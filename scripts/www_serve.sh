@@ -4,6 +4,6 @@
 # Open the printed URL and click "Try the sample panorama". Ctrl-C stops the server.
 set -euo pipefail
 cd "$(dirname "$0")/.."
-command -v node >/dev/null 2>&1 || bash scripts/setup.sh
+bash scripts/setup.sh # idempotent: seconds when everything is there
 bash scripts/www_build.sh
 exec node scripts/www_server.mjs target/www-site --port "${PORT:-8360}" --host "${HOST:-127.0.0.1}"

@@ -4,9 +4,9 @@
 //! dispatch, out of memory) is answered by running the CPU solver: the caller still gets a
 //! result, and [`crate::optim::RefineResult::backend_reason`] says what happened.
 //!
-//! Natively `auto` passes over software adapters (lavapipe, WARP): the multi-threaded CPU
-//! solver is faster than a rasteriser emulating a GPU on the same cores. In a browser the
-//! adapter type is not exposed, so any WebGPU adapter is taken.
+//! `auto` passes over software adapters (lavapipe, WARP natively; SwiftShader in a browser, which
+//! reports itself as a CPU device): the CPU solver is faster than a rasteriser emulating a GPU on
+//! the same cores (measured: 8.8× natively on lavapipe, 24× in Chromium on SwiftShader).
 
 use crate::optim::cpu::{CpuSolver, SolveOutput, Solver};
 use crate::optim::prepare::Prepared;
@@ -42,6 +42,8 @@ pub struct SolverBackend {
     #[cfg(feature = "gpu")]
     gpu: Option<crate::gpu::GpuSolver>,
     why_cpu: String,
+    /// A software adapter that `auto` passed over.
+    software_adapter: Option<String>,
 }
 
 impl std::fmt::Debug for SolverBackend {
@@ -58,6 +60,7 @@ impl SolverBackend {
             #[cfg(feature = "gpu")]
             gpu: None,
             why_cpu: reason.into(),
+            software_adapter: None,
         }
     }
 
@@ -83,13 +86,16 @@ impl SolverBackend {
             return Ok(Self::cpu("the CPU solver was asked for"));
         }
         match crate::gpu::GpuSolver::new(options).await {
-            Ok(gpu) if choice == BackendChoice::Auto && gpu.is_software() && !cfg!(target_arch = "wasm32") => {
-                Ok(Self::cpu(format!(
-                    "auto: the only GPU adapter is a software rasteriser ({}); the multi-threaded CPU solver is faster",
+            Ok(gpu) if choice == BackendChoice::Auto && gpu.is_software() => Ok(Self {
+                choice,
+                why_cpu: format!(
+                    "auto: the only GPU adapter is a software rasteriser ({}); the CPU solver is faster (ask for the GPU to use it anyway)",
                     gpu.adapter()
-                )))
-            }
-            Ok(gpu) => Ok(Self { choice, gpu: Some(gpu), why_cpu: String::new() }),
+                ),
+                software_adapter: Some(gpu.adapter().to_string()),
+                gpu: None,
+            }),
+            Ok(gpu) => Ok(Self { choice, gpu: Some(gpu), why_cpu: String::new(), software_adapter: None }),
             Err(e) if choice == BackendChoice::Gpu => Err(SolveError::GpuUnavailable(e.to_string())),
             Err(e) => Ok(Self::cpu(format!("auto: {e}"))),
         }
@@ -110,6 +116,11 @@ impl SolverBackend {
         if let Some(g) = &mut self.gpu {
             g.lose_device_after_level(level);
         }
+    }
+
+    /// Any GPU adapter found: the one that will run, or the software one `auto` passed over.
+    pub fn any_adapter(&self) -> Option<&str> {
+        self.gpu_adapter().or(self.software_adapter.as_deref())
     }
 
     /// Why the CPU would run (empty while the GPU is selected).

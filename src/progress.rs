@@ -26,6 +26,8 @@ pub struct Progress {
 pub enum Stage {
     /// Decoding the panorama.
     Decode,
+    /// Loading the depth model and opening the solver backend.
+    Model,
     /// ERP → six faces.
     Split,
     /// `done` of `total` faces predicted by the model.
@@ -45,6 +47,7 @@ impl Stage {
     pub fn name(&self) -> &'static str {
         match self {
             Stage::Decode => "decode",
+            Stage::Model => "model",
             Stage::Split => "split",
             Stage::Inference { .. } => "inference",
             Stage::Prepare => "prepare",

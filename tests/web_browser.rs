@@ -23,10 +23,15 @@ fn get_f64(v: &JsValue, k: &str) -> f64 {
 }
 
 #[wasm_bindgen_test]
-async fn this_browser_has_webgpu() {
+async fn this_browser_has_a_webgpu_adapter_and_auto_says_what_it_does_with_it() {
     let info = backend_info().await.unwrap();
     let reason = js_sys::Reflect::get(&info, &"reason".into()).unwrap().as_string().unwrap();
-    assert_eq!(js_sys::Reflect::get(&info, &"webgpu".into()).unwrap(), JsValue::TRUE, "{reason}");
+    let adapter = js_sys::Reflect::get(&info, &"adapter".into()).unwrap();
+    assert!(adapter.as_string().is_some_and(|a| !a.is_empty() && !a.starts_with(' ')), "{reason}");
+    // SwiftShader (headless Chromium here) is a CPU device: auto keeps the CPU solver, and says so.
+    if js_sys::Reflect::get(&info, &"webgpu".into()).unwrap() == JsValue::FALSE {
+        assert!(reason.contains("software rasteriser"), "{reason}");
+    }
 }
 
 #[wasm_bindgen_test]

@@ -293,14 +293,14 @@ async fn estimate_depth_runs_the_whole_pipeline_and_reports_every_stage() {
     assert_eq!(&out.depth_exr().unwrap()[..4], &[0x76, 0x2f, 0x31, 0x01]);
     assert_eq!(&out.normals_png().unwrap()[1..4], b"PNG");
     let t = out.timings();
-    for k in ["decode", "split", "inference", "prepare", "align", "solve", "total"] {
+    for k in ["decode", "model", "split", "inference", "prepare", "align", "solve", "total"] {
         let v = js_sys::Reflect::get(&t, &k.into()).unwrap().as_f64();
         assert!(v.is_some_and(|s| s >= 0.0), "timings.{k} = {v:?}");
     }
     let s = stages.borrow();
     let mut order: Vec<&str> = s.iter().map(|x| x.as_str()).collect();
     order.dedup();
-    assert_eq!(order, ["decode", "split", "inference", "prepare", "align", "solve", "done"]);
+    assert_eq!(order, ["decode", "model", "split", "inference", "prepare", "align", "solve", "done"]);
     assert_eq!(s.iter().filter(|x| *x == "inference").count(), 7, "0 of 6, then each face");
 }
 

@@ -19,7 +19,7 @@ const el = {
 };
 
 const STAGES = [
-  ['decode', 'Decode'], ['split', 'Cube faces'], ['inference', 'Inference'], ['prepare', 'Merge + graph'],
+  ['decode', 'Decode'], ['model', 'Model + solver'], ['split', 'Cube faces'], ['inference', 'Inference'], ['prepare', 'Merge + graph'],
   ['align', 'Face alignment'], ['solve', 'Optimisation'],
 ];
 const CLOUD_HELP = 'Drag to turn, wheel to zoom (orbit) or change the field of view (look around), arrow keys turn, double-click resets.';
@@ -414,7 +414,7 @@ function onResult(m) {
 
 function renderTimings(t, elapsed) {
   const rows = [];
-  if (t) for (const k of ['decode', 'split', 'inference', 'prepare', 'align', 'solve', 'total']) if (k in t) rows.push([k, `${(t[k] * 1000).toFixed(0)} ms`]);
+  if (t) for (const k of ['decode', 'model', 'split', 'inference', 'prepare', 'align', 'solve', 'total']) if (k in t) rows.push([k, `${(t[k] * 1000).toFixed(0)} ms`]);
   rows.push(['page: input → result', `${elapsed.toFixed(0)} ms`]);
   el.timings.replaceChildren(...rows.map(([k, v]) => {
     const tr = document.createElement('tr');

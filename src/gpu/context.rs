@@ -103,7 +103,15 @@ impl GpuContext {
         Ok(Self {
             device,
             queue,
-            adapter: format!("{} ({:?}, {:?})", info.name, info.backend, info.device_type),
+            adapter: {
+                // Browsers may hide the name; then the vendor or the driver says something.
+                let name = [&info.name, &info.driver, &info.vendor.to_string()]
+                    .into_iter()
+                    .find(|s| !s.is_empty() && s.as_str() != "0")
+                    .cloned()
+                    .unwrap_or_else(|| "an unnamed adapter".into());
+                format!("{name} ({:?}, {:?})", info.backend, info.device_type)
+            },
             software: info.device_type == wgpu::DeviceType::Cpu,
             errors,
         })

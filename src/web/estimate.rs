@@ -382,6 +382,9 @@ pub async fn estimate_depth(
     let model_bytes = bytes_of(&model)
         .ok_or_else(|| coded("BAD_MODEL", "model must be the bytes of an ONNX file (Uint8Array or ArrayBuffer)"))?;
     let face_size = opts.face_size.unwrap_or(rgb.width / 4);
+    if sink.report(Stage::Model).await.is_break() {
+        return Err(stop(&mut sink, cancelled()));
+    }
     let facts = facts_from_js(&opts.facts)
         .map_err(|e| coded("BAD_OPTION", String::from(js_sys::Error::from(JsValue::from(e)).message())))?;
     let manifest = crate::model::Manifest::bundled();
@@ -459,15 +462,18 @@ pub async fn refine_faces_with(
     Ok(output_of(r, rgb, sink.finish()))
 }
 
-/// Whether `backend: 'auto'` would use WebGPU here, and why: `{ webgpu, reason }`.
+/// Whether `backend: 'auto'` would use WebGPU here, and why: `{ webgpu, adapter, reason }`
+/// (`adapter`: any WebGPU adapter found, also a software one that `auto` passes over, or null).
 #[wasm_bindgen(js_name = backendInfo)]
 pub async fn backend_info() -> Result<JsValue, JsValue> {
     let b = SolverBackend::select(BackendChoice::Auto).await.map_err(lib_err)?;
     let obj = Object::new();
     let adapter = b.gpu_adapter().map(str::to_string);
     Reflect::set(&obj, &"webgpu".into(), &adapter.is_some().into())?;
+    let any = b.any_adapter().map_or(JsValue::NULL, JsValue::from);
+    Reflect::set(&obj, &"adapter".into(), &any)?;
     let reason = match adapter {
-        Some(a) => format!("WebGPU adapter {a}"),
+        Some(a) => format!("auto: WebGPU solver on {a}"),
         None => b.cpu_reason().to_string(),
     };
     Reflect::set(&obj, &"reason".into(), &reason.into())?;

@@ -160,8 +160,8 @@ const pipelineSeconds = (performance.now() - t0) / 1000;
 const n = checkResult(result, 'estimateDepth(da2_b0)', { width: 1092, method: 'rpg360' });
 const med = median(result.depth);
 assert.ok(med >= 0.3 && med <= 10, `median depth ${med} m is not within 0.3–10 m`);
-assert.deepEqual(stages, ['decode', 'split', 'inference', 'prepare', 'align', 'solve', 'done'], `stages in order: ${stages}`);
-for (const k of ['decode', 'split', 'inference', 'prepare', 'align', 'solve']) assert.ok(Number.isFinite(result.timings[k]), `timings.${k}`);
+assert.deepEqual(stages, ['decode', 'model', 'split', 'inference', 'prepare', 'align', 'solve', 'done'], `stages in order: ${stages}`);
+for (const k of ['decode', 'model', 'split', 'inference', 'prepare', 'align', 'solve']) assert.ok(Number.isFinite(result.timings[k]), `timings.${k}`);
 ok(
   `estimateDepth(PNG bytes, FastDepth, cpu) 1092×546 in ${pipelineSeconds.toFixed(1)} s: median ${med.toFixed(2)} m, ` +
     `timings ${Object.entries(result.timings).map(([k, v]) => `${k} ${v.toFixed(2)}`).join(' ')}; backendReason: ${result.backendReason}`,
