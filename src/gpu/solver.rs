@@ -192,7 +192,9 @@ impl GpuSolver {
         })
     }
 
-    async fn solve_gpu<P: ProgressSink + ?Sized>(
+    /// Solves on the GPU, keeping apart failures of the problem and failures of the GPU (which a
+    /// caller can answer by running the CPU solver instead).
+    pub async fn try_solve<P: ProgressSink + ?Sized>(
         &self,
         prepared: &Prepared,
         initial_scales: [f32; 6],
@@ -439,20 +441,6 @@ impl From<GpuError> for SolveFailure {
     }
 }
 
-impl GpuSolver {
-    /// Solves on the GPU, keeping apart failures of the problem and failures of the GPU (which a
-    /// caller can answer by running the CPU solver instead).
-    pub async fn try_solve<P: ProgressSink + ?Sized>(
-        &self,
-        prepared: &Prepared,
-        initial_scales: [f32; 6],
-        params: &RefineParams,
-        progress: &mut P,
-    ) -> Result<SolveOutput, SolveFailure> {
-        self.solve_gpu(prepared, initial_scales, params, progress).await
-    }
-}
-
 impl Solver for GpuSolver {
     async fn solve<P: ProgressSink + ?Sized>(
         &self,
@@ -461,7 +449,7 @@ impl Solver for GpuSolver {
         params: &RefineParams,
         progress: &mut P,
     ) -> Result<SolveOutput, SolveError> {
-        self.solve_gpu(prepared, initial_scales, params, progress).await.map_err(|f| match f {
+        self.try_solve(prepared, initial_scales, params, progress).await.map_err(|f| match f {
             SolveFailure::Problem(e) => e,
             SolveFailure::Gpu(e) => SolveError::GpuUnavailable(e.to_string()),
         })
