@@ -11,7 +11,7 @@
 # npm installs use the cache in ~/.cache/rpg360/npm (--prefer-offline; RPG360_NPM_CACHE=DIR for
 # another), so warm runs are quick;
 # the FastDepth model comes from $RPG360_MODEL_DIR or ~/.cache/rpg360/models (made by
-# `cargo run -- setup` when missing). RPG360_NPM_KEEP=1 keeps the temporary project;
+# scripts/fetch_model.sh when missing). RPG360_NPM_KEEP=1 keeps the temporary project;
 # RPG360_NPM_TEST_REGISTRY=0 skips the one check that downloads FastDepth by id from the npm
 # registry (loadModel('fastdepth')); RPG360_NPM_TEST_WEBGPU=1 adds a Chromium run on WebGPU.
 set -euo pipefail
@@ -30,8 +30,8 @@ npm_cache=${RPG360_NPM_CACHE:-$cache/npm}
 model_dir=${RPG360_MODEL_DIR:-$cache/models}
 model=$model_dir/fastdepth.onnx
 if [ ! -f "$model" ]; then
-  step "no $model: cargo run --locked --quiet -- setup"
-  cargo run --locked --quiet -- setup >&2
+  step "no $model: scripts/fetch_model.sh"
+  RPG360_MODEL_DIR=$model_dir bash scripts/fetch_model.sh fastdepth >/dev/null
 fi
 [ -f "$model" ] || { log "still no $model"; exit 1; }
 chromium=${CHROMIUM:-/usr/bin/chromium}

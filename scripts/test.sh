@@ -4,9 +4,28 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
-bash scripts/setup.sh
+# Each step prints its start; the end prints how long every step took (the README's figures).
+t0=$(date +%s)
+last_t=$t0
+last_name=
+times=()
+step() {
+  local now
+  now=$(date +%s)
+  [ -n "$last_name" ] && times+=("$(printf '%5d s  %s' $((now - last_t)) "$last_name")")
+  last_t=$now
+  last_name=$*
+  printf '\n==> [%d s] %s\n' $((now - t0)) "$*" >&2
+}
+report() {
+  step done
+  printf '\n==> step times (total %d s)\n' $(($(date +%s) - t0)) >&2
+  printf '%s\n' "${times[@]}" >&2
+}
+trap report EXIT
 
-step() { printf '\n==> %s\n' "$*" >&2; }
+step "setup (scripts/setup.sh: apt, rustup, wasm-bindgen-cli, wasm-pack, binaryen)"
+bash scripts/setup.sh
 
 step "cargo fmt --check"
 cargo fmt --check
@@ -17,8 +36,8 @@ cargo clippy --locked --all-targets -- -D warnings
 step "clippy (wasm32-unknown-unknown)"
 cargo clippy --locked --all-targets --target wasm32-unknown-unknown -- -D warnings
 
-step "fetch and verify the default model (rpg360 setup)"
-cargo run --locked --quiet -- setup
+step "fetch and verify the default model (scripts/fetch_model.sh; rpg360 setup is tested natively)"
+bash scripts/fetch_model.sh fastdepth >/dev/null
 
 # lavapipe and headless Chromium write nothing there, but complain when it is unset.
 export XDG_RUNTIME_DIR="${XDG_RUNTIME_DIR:-$(mktemp -d)}"
@@ -40,6 +59,9 @@ grep -Eq 'test result: ok\. [1-9][0-9]* passed' "$log" || { echo "no browser tes
 
 step "the wasm-pack package (release) that the app and the npm package import"
 bash scripts/build_wasm.sh
+
+step "the wasm's size budget (scripts/wasm_size.sh: raw, gzip, brotli)"
+bash scripts/wasm_size.sh
 
 step "the npm package: pack, install the tarball, Node pipeline, tsc, Vite example in Chromium"
 bash scripts/npm_test.sh

@@ -74,9 +74,26 @@ const server = http.createServer((req, res) => {
       return;
     }
     const type = MIME[path.extname(file).toLowerCase()] ?? 'application/octet-stream';
-    res.writeHead(200, { ...headers, 'Content-Type': type, 'Content-Length': st.size });
+    // Precompressed siblings (FILE.br, FILE.gz from www_build.sh) go to clients that accept them;
+    // the Content-Type stays the original's, so .wasm still compiles while it streams.
+    const accepts = String(req.headers['accept-encoding'] ?? '');
+    let body = file;
+    let size = st.size;
+    const extra = {};
+    for (const [enc, ext] of [['br', '.br'], ['gzip', '.gz']]) {
+      if (!new RegExp(`\\b${enc}\\b`).test(accepts)) continue;
+      const alt = fs.statSync(file + ext, { throwIfNoEntry: false });
+      if (alt?.isFile()) {
+        body = file + ext;
+        size = alt.size;
+        extra['Content-Encoding'] = enc;
+        break;
+      }
+    }
+    if (fs.existsSync(file + '.br') || fs.existsSync(file + '.gz')) extra.Vary = 'Accept-Encoding';
+    res.writeHead(200, { ...headers, ...extra, 'Content-Type': type, 'Content-Length': size });
     if (req.method === 'HEAD') res.end();
-    else fs.createReadStream(file).pipe(res);
+    else fs.createReadStream(body).pipe(res);
   });
 });
 

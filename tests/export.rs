@@ -88,6 +88,24 @@ fn exr_and_normals_png_re_read() {
     assert_eq!(img.dimensions(), (128, 64));
     assert_eq!(img.get_pixel(96, 30).0[0], 1.0);
     assert_eq!(img.get_pixel(0, 0).0[0], 3.0);
+    // Every pixel, every channel: the depth, 0 where it is invalid (the writer is rpg360's own).
+    for (k, &d) in depth.pixels.iter().enumerate() {
+        let want = if d.is_finite() && d > 0.0 { d } else { 0.0 };
+        assert_eq!(img.get_pixel((k % 128) as u32, (k / 128) as u32).0, [want; 3], "pixel {k}");
+    }
+    let mut holes = depth.clone();
+    holes.pixels[5] = f32::NAN;
+    holes.pixels[6] = -1.0;
+    let img = image::load_from_memory_with_format(&depth_exr(&holes).unwrap(), image::ImageFormat::OpenExr)
+        .unwrap()
+        .to_rgb32f();
+    assert_eq!((img.get_pixel(5, 0).0, img.get_pixel(6, 0).0), ([0.0; 3], [0.0; 3]));
+    let odd = Image::from_fn(3, 1, |u, _| u as f32 + 0.5);
+    let img = image::load_from_memory_with_format(&depth_exr(&odd).unwrap(), image::ImageFormat::OpenExr)
+        .unwrap()
+        .to_rgb32f();
+    assert_eq!((img.dimensions(), img.get_pixel(2, 0).0[0]), ((3, 1), 2.5));
+    assert!(depth_exr(&Image::filled(0, 0, 1.0)).is_err());
     let grid = ErpGrid::new(128, 64).unwrap();
     let normals = Image::from_fn(128, 64, |u, v| -grid.dir_from_pixel(u, v));
     let png = normals_png(&normals).unwrap();

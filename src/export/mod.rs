@@ -7,8 +7,6 @@
 //! world frame (METHOD.md §1). So the panorama's centre lies along −z and what is on the right
 //! of the panorama is at +x.
 
-use std::io::Cursor;
-
 use glam::Vec3;
 
 use crate::geometry::{ErpGrid, Image};
@@ -26,15 +24,62 @@ fn valid(d: f32) -> bool {
 
 /// Depth (metres) as a float EXR; the depth is in channel 0 (R), and copied to G and B so that
 /// viewers show it as grey. Invalid depth is 0.
+///
+/// Written here rather than by `image`'s OpenEXR codec, which alone was 0.25 MB of the wasm
+/// (issue 11's size budget): single part, scan lines, FLOAT channels B, G, R, no compression,
+/// one line per chunk (OpenEXR file layout, version 2). `image` reads it back in the tests.
 pub fn depth_exr(depth_m: &Image<f32>) -> Result<Vec<u8>, IoError> {
-    let data: Vec<f32> = depth_m.pixels.iter().flat_map(|&d| if valid(d) { [d; 3] } else { [0.0; 3] }).collect();
-    let img = image::Rgb32FImage::from_raw(depth_m.width as u32, depth_m.height as u32, data)
-        .ok_or(IoError::Encode { what: "EXR", reason: "buffer size".into() })?;
-    let mut out = Cursor::new(Vec::new());
-    image::DynamicImage::ImageRgb32F(img)
-        .write_to(&mut out, image::ImageFormat::OpenExr)
-        .map_err(|e| IoError::Encode { what: "EXR", reason: e.to_string() })?;
-    Ok(out.into_inner())
+    let (w, h) = (depth_m.width, depth_m.height);
+    if w == 0 || h == 0 || depth_m.pixels.len() != w * h || w > i32::MAX as usize / 12 || h > i32::MAX as usize {
+        return Err(IoError::Encode { what: "EXR", reason: format!("cannot write a {w}×{h} image") });
+    }
+    let mut out = Vec::with_capacity(400 + h * (16 + 12 * w));
+    out.extend_from_slice(&20000630i32.to_le_bytes());
+    out.extend_from_slice(&[2, 0, 0, 0]);
+    let attr = |out: &mut Vec<u8>, name: &str, kind: &str, value: &[u8]| {
+        for s in [name, kind] {
+            out.extend_from_slice(s.as_bytes());
+            out.push(0);
+        }
+        out.extend_from_slice(&(value.len() as i32).to_le_bytes());
+        out.extend_from_slice(value);
+    };
+    let mut chlist = Vec::new();
+    for name in ["B", "G", "R"] {
+        chlist.extend_from_slice(name.as_bytes());
+        chlist.push(0);
+        chlist.extend_from_slice(&2i32.to_le_bytes()); // FLOAT
+        chlist.extend_from_slice(&[0, 0, 0, 0]); // pLinear, reserved
+        chlist.extend_from_slice(&1i32.to_le_bytes()); // x sampling
+        chlist.extend_from_slice(&1i32.to_le_bytes()); // y sampling
+    }
+    chlist.push(0);
+    let window: Vec<u8> = [0i32, 0, w as i32 - 1, h as i32 - 1].iter().flat_map(|v| v.to_le_bytes()).collect();
+    attr(&mut out, "channels", "chlist", &chlist);
+    attr(&mut out, "compression", "compression", &[0]);
+    attr(&mut out, "dataWindow", "box2i", &window);
+    attr(&mut out, "displayWindow", "box2i", &window);
+    attr(&mut out, "lineOrder", "lineOrder", &[0]);
+    attr(&mut out, "pixelAspectRatio", "float", &1f32.to_le_bytes());
+    attr(&mut out, "screenWindowCenter", "v2f", &[0u8; 8]);
+    attr(&mut out, "screenWindowWidth", "float", &1f32.to_le_bytes());
+    out.push(0);
+    let line_bytes = 3 * 4 * w;
+    let table_start = out.len();
+    let first_chunk = table_start + 8 * h;
+    for y in 0..h {
+        out.extend_from_slice(&((first_chunk + y * (8 + line_bytes)) as u64).to_le_bytes());
+    }
+    for (y, row) in depth_m.pixels.chunks_exact(w).enumerate() {
+        out.extend_from_slice(&(y as i32).to_le_bytes());
+        out.extend_from_slice(&(line_bytes as i32).to_le_bytes());
+        for _channel in 0..3 {
+            for &d in row {
+                out.extend_from_slice(&(if valid(d) { d } else { 0.0 }).to_le_bytes());
+            }
+        }
+    }
+    Ok(out)
 }
 
 /// Normals as an 8-bit PNG, (n + 1)/2 per channel, in the export frame.

@@ -124,9 +124,13 @@ function parseExr(buf) {
 }
 
 // ------------------------------------------------------------------ helpers
-function httpHead(url) {
+function httpHead(url, headers = {}) {
   return new Promise((resolve, reject) => {
-    http.get(url, (res) => { res.resume(); resolve({ status: res.statusCode, headers: res.headers }); }).on('error', reject);
+    http.get(url, { headers }, (res) => {
+      let bytes = 0;
+      res.on('data', (c) => { bytes += c.length; });
+      res.on('end', () => resolve({ status: res.statusCode, headers: res.headers, bytes }));
+    }).on('error', reject);
   });
 }
 
@@ -211,6 +215,14 @@ async function runMode(mode) {
     check(idx.headers['content-security-policy'] === CSP, 'the server sends the CSP header', idx.headers['content-security-policy']);
     const wasm = await httpHead(new URL('pkg/rpg360_bg.wasm', URL_BASE).href);
     check(wasm.status === 200 && wasm.headers['content-type'] === 'application/wasm', '.wasm is served as application/wasm', `${wasm.status} ${wasm.headers['content-type']}`);
+    // Compressed transfer (precompressed by www_build.sh), still application/wasm so it compiles while streaming.
+    for (const enc of ['br', 'gzip']) {
+      const r = await httpHead(new URL('pkg/rpg360_bg.wasm', URL_BASE).href, { 'Accept-Encoding': enc });
+      check(r.headers['content-encoding'] === enc && r.headers['content-type'] === 'application/wasm' && r.bytes < wasm.bytes,
+        `.wasm is served ${enc}-compressed as application/wasm (${r.bytes} of ${wasm.bytes} B)`, JSON.stringify(r.headers));
+      figures[`wasmTransfer_${enc}`] = r.bytes;
+    }
+    figures.wasmBytes = wasm.bytes;
     const js = await httpHead(new URL('worker.js', URL_BASE).href);
     check(/^text\/javascript/.test(js.headers['content-type']), '.js is served as text/javascript', js.headers['content-type']);
 
