@@ -70,6 +70,10 @@ export class WebGPUViewer extends ViewerBase {
     const v = new WebGPUViewer(canvas, device, offscreen);
     v.adapter = adapter;
     v.draw();
+    // Can this canvas present WebGPU? Read the first frame back through a 2D canvas in the same
+    // task (the clear colour must be there). Headless SwiftShader renders but cannot present; its
+    // error arrives later, or not at all on a loaded machine, so an error alone is no proof.
+    if (!offscreen && !v.presents()) throw new Error('the canvas does not show what WebGPU draws');
     await v.finish();
     if (v.lost) throw new Error(`the device was lost on the first frame (${v.lost})`);
     return v;
@@ -174,6 +178,21 @@ export class WebGPUViewer extends ViewerBase {
     pass.end();
     d.queue.submit([enc.finish()]);
     this.frames++;
+  }
+
+  /** True when the canvas shows the clear colour that draw() just rendered. */
+  presents() {
+    try {
+      const probe = document.createElement('canvas');
+      probe.width = probe.height = 1;
+      const c2 = probe.getContext('2d', { willReadFrequently: true });
+      c2.drawImage(this.canvas, 0, 0, 1, 1);
+      const [r, g, b, a] = c2.getImageData(0, 0, 1, 1).data;
+      // Clear colour (0.04, 0.045, 0.06) in sRGB or linear 8-bit, opaque; black/transparent = not shown.
+      return a === 255 && r + g + b > 12 && r < 80 && g < 80 && b < 90;
+    } catch {
+      return false;
+    }
   }
 
   async finish() {
