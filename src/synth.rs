@@ -369,12 +369,77 @@ pub struct ModelErrors {
     pub pixel_noise: f32,
     /// Normal noise (σ per tangent axis, degrees).
     pub normal_noise_deg: f32,
+    /// Per-face additive depth offset, U[−o, o] times the face's median depth (a model that is
+    /// not purely multiplicative).
+    pub offset_rel: f32,
+    /// Amplitude of spatially correlated multiplicative noise (a random field with structure a few
+    /// pixels to a tenth of a face wide), the kind a network's blotchy errors have.
+    pub correlated_noise: f32,
+    /// Radius (pixels) of a box blur of the face depth: a model that smooths across edges.
+    pub blur_px: usize,
 }
 
 impl Default for ModelErrors {
     fn default() -> Self {
-        Self { scale_range: [0.6, 1.6], warp: 0.05, pixel_noise: 0.02, normal_noise_deg: 3.0 }
+        Self {
+            scale_range: [0.6, 1.6],
+            warp: 0.05,
+            pixel_noise: 0.02,
+            normal_noise_deg: 3.0,
+            offset_rel: 0.0,
+            correlated_noise: 0.0,
+            blur_px: 0,
+        }
     }
+}
+
+impl ModelErrors {
+    /// The named error models of the benches and tests: `default` (issue 3's), `noisy` (5 % pixel
+    /// noise), `smooth` (edges blurred over 3 px, 1 % noise), `offset` (±10 % per-face offset),
+    /// `correlated` (3 % correlated noise and ±5 % offset).
+    pub fn preset(name: &str) -> Option<Self> {
+        let d = Self::default();
+        Some(match name {
+            "default" => d,
+            "noisy" => Self { pixel_noise: 0.05, ..d },
+            "smooth" => Self { pixel_noise: 0.01, blur_px: 3, ..d },
+            "offset" => Self { offset_rel: 0.1, ..d },
+            "correlated" => Self { correlated_noise: 0.03, offset_rel: 0.05, ..d },
+            _ => return None,
+        })
+    }
+
+    /// Every preset's name.
+    pub const PRESETS: [&'static str; 5] = ["default", "noisy", "smooth", "offset", "correlated"];
+}
+
+/// Box blur of a face image (radius r, clamped at the border), separable.
+fn box_blur(img: &Image<f32>, r: usize) -> Image<f32> {
+    if r == 0 {
+        return img.clone();
+    }
+    let (w, h) = (img.width, img.height);
+    let pass = |src: &[f32], horizontal: bool| -> Vec<f32> {
+        let mut out = vec![0.0; src.len()];
+        for y in 0..h {
+            for x in 0..w {
+                let (mut acc, mut n) = (0.0, 0.0);
+                for k in -(r as i64)..=(r as i64) {
+                    let (xx, yy) = if horizontal {
+                        ((x as i64 + k).clamp(0, w as i64 - 1) as usize, y)
+                    } else {
+                        (x, (y as i64 + k).clamp(0, h as i64 - 1) as usize)
+                    };
+                    acc += src[yy * w + xx];
+                    n += 1.0;
+                }
+                out[y * w + x] = acc / n;
+            }
+        }
+        out
+    };
+    let tmp = pass(&img.pixels, true);
+    Image { width: w, height: h, pixels: pass(&tmp, false) }
 }
 
 /// Face predictions with simulated model errors, and the per-face scales that were applied.
@@ -401,13 +466,33 @@ pub fn simulate_model(faces: &RenderedFaces, errors: &ModelErrors, seed: u64) ->
         scales[c] = s;
         let (fx, fy) = (rng.range(0.5, 1.5), rng.range(0.5, 1.5));
         let (px, py) = (rng.range(0.0, std::f32::consts::TAU), rng.range(0.0, std::f32::consts::TAU));
-        let z = &faces.z_depth_m[c];
+        let z = box_blur(&faces.z_depth_m[c], errors.blur_px);
+        let offset = if errors.offset_rel > 0.0 {
+            let mut sorted = z.pixels.clone();
+            let mid = sorted.len() / 2;
+            let median = *sorted.select_nth_unstable_by(mid, f32::total_cmp).1;
+            rng.range(-errors.offset_rel, errors.offset_rel) * median
+        } else {
+            0.0
+        };
+        // Correlated noise: eight random plane waves of 3–12 cycles per face, normalised to unit σ.
+        let n_waves = if errors.correlated_noise > 0.0 { 8 } else { 0 };
+        let waves: Vec<[f32; 4]> = (0..n_waves)
+            .map(|_| {
+                let freq = rng.range(3.0, 12.0) * std::f32::consts::TAU;
+                let ang = rng.range(0.0, std::f32::consts::TAU);
+                [freq * ang.cos(), freq * ang.sin(), rng.range(0.0, std::f32::consts::TAU), 0.5]
+            })
+            .collect();
         let mut pixels = Vec::with_capacity(z.pixels.len());
         for (k, &d) in z.pixels.iter().enumerate() {
             let (x, y) = ((k % z.width) as f32 / f, (k / z.width) as f32 / f);
             let warp = 1.0
                 + errors.warp * (std::f32::consts::PI * fx * x + px).sin() * (std::f32::consts::PI * fy * y + py).cos();
-            pixels.push(d * s * warp * (1.0 + errors.pixel_noise * rng.gaussian()));
+            let field: f32 = waves.iter().map(|w| (w[0] * x + w[1] * y + w[2]).sin() * w[3]).sum::<f32>();
+            let corr = 1.0 + errors.correlated_noise * field;
+            let noisy = (d + offset) * s * warp * corr * (1.0 + errors.pixel_noise * rng.gaussian());
+            pixels.push(if errors.offset_rel > 0.0 || errors.correlated_noise > 0.0 { noisy.max(1e-3) } else { noisy });
         }
         z_out.push(Image { width: z.width, height: z.height, pixels });
         let normals = faces.normals_cam[c].map(|&n| {

@@ -291,3 +291,48 @@ fn refine_cli_reports_bad_input() {
     assert!(o.status.success());
     assert!(String::from_utf8_lossy(&o.stderr).contains("10 face pixels had no usable depth"));
 }
+
+/// Issue 12: faces without model normals (every model users run today). With the paper's
+/// weights and free λ, rpg360 fell well below seam alignment here; with plane-fit normals and
+/// the depth-only regime (`RefineParams::effective`) it must be no worse than seam, and better
+/// where the model is noisy.
+#[test]
+fn depth_only_rpg360_is_no_worse_than_seam_and_better_on_noisy_faces() {
+    let opts = EvalOptions::default();
+    let params = RefineParams::default();
+    for (errors, must_beat) in [("default", false), ("noisy", true)] {
+        let c = case(1, 256);
+        let sim = simulate_model(
+            &RoomScene::random(1).render_faces(CubeFace::new(64).unwrap()),
+            &ModelErrors::preset(errors).unwrap(),
+            1,
+        );
+        let preds = FacePredictions { z_depth_m: sim.z_depth_m, normals_cam: None };
+        let seam = refine(&c.rgb, &preds, Method::Seam, &params, &mut |_| {}).unwrap();
+        let rpg = refine(&c.rgb, &preds, Method::Rpg360, &params, &mut |_| {}).unwrap();
+        let [ms, mr] = [&seam, &rpg].map(|r| evaluate_depth(&r.radial_depth_m, &c.gt, &opts).unwrap());
+        let slack = if must_beat { 0.0 } else { 0.01 };
+        assert!(
+            mr.chamfer <= ms.chamfer * (1.0 + slack),
+            "{errors}: Chamfer rpg360 {} vs seam {}",
+            mr.chamfer,
+            ms.chamfer
+        );
+        assert!(mr.f_score >= ms.f_score - 100.0 * slack, "{errors}: F rpg360 {} vs seam {}", mr.f_score, ms.f_score);
+        if must_beat {
+            assert!(mr.iou > ms.iou, "{errors}: IoU rpg360 {} vs seam {}", mr.iou, ms.iou);
+        }
+        // λ stays at the seam alignment without model normals.
+        for c in 0..6 {
+            let rel = (rpg.scales_final[c] / seam.scales_aligned[c] - 1.0).abs();
+            assert!(rel < 1e-5, "{errors}: λ_{c} moved by {rel}");
+        }
+        // The normals are plane fits, not per-pixel differences of the noise: mostly near the truth.
+        let good = rpg.normals_world.pixels.iter().filter(|n| (n.length() - 1.0).abs() < 1e-3).count();
+        assert_eq!(good, rpg.normals_world.pixels.len());
+    }
+    let p = RefineParams::default();
+    assert_eq!(p.effective(true), p);
+    let d = p.effective(false);
+    assert_eq!((d.scale_lr, d.w_planar), (0.0, p.w_planar * rpg360::optim::DEPTH_ONLY_PLANAR_FACTOR));
+}

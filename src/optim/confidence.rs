@@ -150,6 +150,168 @@ pub fn confidence(
         .collect()
 }
 
+/// Normals and a planarity-based confidence for faces that came **without model normals**
+/// (issue 12): a plane fitted to the back-projected points of a (2r+1)² window of the aligned
+/// radial depth, columns wrapping, leaving out neighbours more than `edge_rel` (relative) away in
+/// depth so that planes do not bleed across depth edges.
+///
+/// Differentiating noisy face depth pixel by pixel gives normals as noisy as the depth (28° median
+/// error at 2 % noise), and comparing them with normals of the same depth gives a confidence of 1
+/// everywhere; fed to L_n as if a model had predicted them, they pull the solution toward the
+/// noise. A plane fit averages the noise over the window, and its residual says where the surface
+/// is not planar (edges, creases, clutter), which is what the confidence must say.
+///
+/// Returns (unit normals toward the camera, RMS point-to-plane residual relative to the depth);
+/// invalid pixels get −S and residual ∞.
+pub fn plane_fit_normals(
+    depth: &[f32],
+    valid: &[bool],
+    dirs: &[Vec3],
+    width: usize,
+    height: usize,
+    radius: usize,
+    edge_rel: f32,
+) -> (Vec<Vec3>, Vec<f32>) {
+    let r = radius as i64;
+    let mut normals = Vec::with_capacity(depth.len());
+    let mut residual = Vec::with_capacity(depth.len());
+    for v in 0..height as i64 {
+        for u in 0..width as i64 {
+            let i = v as usize * width + u as usize;
+            let s = dirs[i];
+            if !valid[i] {
+                normals.push(-s);
+                residual.push(f32::INFINITY);
+                continue;
+            }
+            let d = depth[i];
+            // Centred on P_i (f64: tiny windows of nearly coplanar points).
+            let p0 = (s * d).as_dvec3();
+            let mut sum = glam::DVec3::ZERO;
+            let mut outer = [0.0f64; 6];
+            let mut n = 0.0f64;
+            for dv in -r..=r {
+                let vv = v + dv;
+                if vv < 0 || vv >= height as i64 {
+                    continue;
+                }
+                for du in -r..=r {
+                    let j = vv as usize * width + (u + du).rem_euclid(width as i64) as usize;
+                    if !valid[j] || (depth[j] - d).abs() > edge_rel * d {
+                        continue;
+                    }
+                    let q = (dirs[j] * depth[j]).as_dvec3() - p0;
+                    sum += q;
+                    outer[0] += q.x * q.x;
+                    outer[1] += q.x * q.y;
+                    outer[2] += q.x * q.z;
+                    outer[3] += q.y * q.y;
+                    outer[4] += q.y * q.z;
+                    outer[5] += q.z * q.z;
+                    n += 1.0;
+                }
+            }
+            if n < 4.0 {
+                normals.push(-s);
+                residual.push(f32::INFINITY);
+                continue;
+            }
+            let c = sum / n;
+            let cov = [
+                outer[0] / n - c.x * c.x,
+                outer[1] / n - c.x * c.y,
+                outer[2] / n - c.x * c.z,
+                outer[3] / n - c.y * c.y,
+                outer[4] / n - c.y * c.z,
+                outer[5] / n - c.z * c.z,
+            ];
+            let (normal, lambda_min) = smallest_eigenvector(cov);
+            let nrm = normal.as_vec3();
+            normals.push(if nrm == Vec3::ZERO {
+                -s
+            } else if nrm.dot(s) > 0.0 {
+                -nrm
+            } else {
+                nrm
+            });
+            residual.push((lambda_min.max(0.0).sqrt() / d as f64) as f32);
+        }
+    }
+    (normals, residual)
+}
+
+/// The smallest eigenvalue of a symmetric 3×3 matrix (xx, xy, xz, yy, yz, zz) by the
+/// trigonometric formula, and a unit eigenvector for it (the largest cross product of two rows
+/// of C − λI). A zero vector when the matrix is degenerate.
+fn smallest_eigenvector(c: [f64; 6]) -> (glam::DVec3, f64) {
+    let [a, b, d, e, f, g] = c; // [[a b d] [b e f] [d f g]]
+    let p1 = b * b + d * d + f * f;
+    let q = (a + e + g) / 3.0;
+    let p2 = (a - q).powi(2) + (e - q).powi(2) + (g - q).powi(2) + 2.0 * p1;
+    let p = (p2 / 6.0).sqrt();
+    if p < 1e-300 {
+        return (glam::DVec3::ZERO, 0.0);
+    }
+    let m = [[a - q, b, d], [b, e - q, f], [d, f, g - q]];
+    let det = m[0][0] * (m[1][1] * m[2][2] - m[1][2] * m[2][1]) - m[0][1] * (m[1][0] * m[2][2] - m[1][2] * m[2][0])
+        + m[0][2] * (m[1][0] * m[2][1] - m[1][1] * m[2][0]);
+    let half_det = (det / (p * p * p) / 2.0).clamp(-1.0, 1.0);
+    let phi = half_det.acos() / 3.0;
+    // Eigenvalues q + 2p cos(φ + 2πk/3); the smallest is k = 1.
+    let lambda = q + 2.0 * p * (phi + 2.0 * std::f64::consts::PI / 3.0).cos();
+    let rows =
+        [glam::DVec3::new(a - lambda, b, d), glam::DVec3::new(b, e - lambda, f), glam::DVec3::new(d, f, g - lambda)];
+    let crosses = [rows[0].cross(rows[1]), rows[0].cross(rows[2]), rows[1].cross(rows[2])];
+    let best = crosses.into_iter().max_by(|x, y| x.length_squared().total_cmp(&y.length_squared())).unwrap_or_default();
+    (best.normalize_or_zero(), lambda)
+}
+
+/// Confidence from plane-fit residuals (see [`plane_fit_normals`]): exp(−½ (r / 2r̃)²) with r̃ the
+/// median residual of the valid pixels (so the noise level of the model sets the scale, not a
+/// constant), blurred and clipped like [`confidence`], 0 where depth is invalid or out of range.
+pub fn planarity_confidence(
+    residual_rel: &[f32],
+    depth_bar: &[f32],
+    valid: &[bool],
+    width: usize,
+    height: usize,
+    range_m: [f32; 2],
+    clip: [f32; 2],
+) -> Vec<f32> {
+    let mut finite: Vec<f32> =
+        residual_rel.iter().zip(valid).filter(|(r, &ok)| ok && r.is_finite()).map(|(&r, _)| r).collect();
+    let median = if finite.is_empty() {
+        1.0
+    } else {
+        let mid = finite.len() / 2;
+        *finite.select_nth_unstable_by(mid, f32::total_cmp).1
+    }
+    .max(1e-6);
+    let raw: Vec<f32> = (0..residual_rel.len())
+        .map(|i| {
+            let r = residual_rel[i];
+            if valid[i] && r.is_finite() {
+                (-0.5 * (r / (2.0 * median)).powi(2)).exp()
+            } else {
+                0.0
+            }
+        })
+        .collect();
+    let blurred = blur5(&raw, width, height);
+    blurred
+        .iter()
+        .enumerate()
+        .map(|(i, &c)| {
+            let d = depth_bar[i];
+            if valid[i] && d >= range_m[0] && d <= range_m[1] {
+                c.clamp(clip[0], clip[1])
+            } else {
+                0.0
+            }
+        })
+        .collect()
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -179,6 +341,54 @@ mod tests {
         for px in &n.pixels {
             assert!(px.dot(expect) > 0.999, "{px}");
         }
+    }
+
+    #[test]
+    fn plane_fit_normals_are_exact_on_a_clean_room_and_robust_to_noise() {
+        let grid = ErpGrid::new(256, 128).unwrap();
+        let r = crate::synth::RoomScene::random(4).render_erp(grid);
+        let dirs = grid.dirs();
+        let valid = vec![true; dirs.len()];
+        let mut rng = crate::synth::SplitMix64::new(9);
+        let noisy: Vec<f32> = r.radial_depth_m.pixels.iter().map(|d| d * (1.0 + 0.02 * rng.gaussian())).collect();
+        let cos_median = |n: &[Vec3]| {
+            let mut c: Vec<f32> = n.iter().zip(&r.normals_world.pixels).map(|(a, b)| a.dot(*b)).collect();
+            let mid = c.len() / 2;
+            *c.select_nth_unstable_by(mid, f32::total_cmp).1
+        };
+        let (clean, res) = plane_fit_normals(&r.radial_depth_m.pixels, &valid, &dirs, 256, 128, 2, 0.05);
+        assert!(cos_median(&clean) > 0.9999, "{}", cos_median(&clean));
+        let planar = res.iter().filter(|&&x| x < 1e-4).count();
+        assert!(planar as f32 > 0.7 * res.len() as f32, "{planar}");
+        // 2 % noise at this resolution is a pixel spacing's worth of depth: 8-neighbour cross
+        // products are ~23° off (median), the 5×5 fit ~15°.
+        let (fit, _) = plane_fit_normals(&noisy, &valid, &dirs, 256, 128, 2, 0.05);
+        let diff = normals_from_erp_depth(&noisy, &dirs, 256, 128);
+        let (a, b) = (cos_median(&fit).acos().to_degrees(), cos_median(&diff).acos().to_degrees());
+        assert!(a < 0.75 * b && a < 18.0, "plane fit {a}°, differences {b}°");
+    }
+
+    #[test]
+    fn smallest_eigenvector_of_a_flat_cloud_is_its_normal() {
+        // Points spread in x and z, flat in y: covariance diag(4, 1e-6, 1) plus a small xy term.
+        let (n, l) = smallest_eigenvector([4.0, 0.001, 0.0, 1e-6, 0.0, 1.0]);
+        assert!(n.y.abs() > 0.9999 && l < 1e-5, "{n} {l}");
+        assert_eq!(smallest_eigenvector([0.0; 6]).0, glam::DVec3::ZERO);
+    }
+
+    #[test]
+    fn planarity_confidence_follows_the_residual() {
+        let (w, h) = (32, 16);
+        let mut res = vec![0.01f32; w * h];
+        for v in 0..h {
+            res[v * w + 20] = 0.2; // a crease column
+        }
+        let depth = vec![2.0; w * h];
+        let valid = vec![true; w * h];
+        let m = planarity_confidence(&res, &depth, &valid, w, h, [0.01, 10.0], [0.35, 1.0]);
+        assert!(m[8 * w + 5] > 0.85, "{}", m[8 * w + 5]);
+        assert!(m[8 * w + 20] < m[8 * w + 5] - 0.2, "{} vs {}", m[8 * w + 20], m[8 * w + 5]);
+        assert!(m.iter().all(|&x| (0.35..=1.0).contains(&x)));
     }
 
     #[test]

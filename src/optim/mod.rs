@@ -212,6 +212,19 @@ impl RefineParams {
         Ok(())
     }
 
+    /// The parameters the solver runs with. Faces with model normals: these. Faces without
+    /// (every model users can run today): λ stays at the seam alignment and L_p's weight is
+    /// multiplied by [`DEPTH_ONLY_PLANAR_FACTOR`] (issue 12, measured with `cargo bench --bench
+    /// refine`: with the paper's weights and free λ, depth-only rpg360 fell from seam's F 95.8 to
+    /// 73.6; planarity without independent normals flattens toward the depth's own noise and lets
+    /// λ drift up to 8 %).
+    pub fn effective(&self, model_normals: bool) -> RefineParams {
+        if model_normals {
+            return self.clone();
+        }
+        RefineParams { w_planar: self.w_planar * DEPTH_ONLY_PLANAR_FACTOR, scale_lr: 0.0, ..self.clone() }
+    }
+
     /// The learning rate at `iteration` of a level with base rate `lr` and `total` iterations.
     pub fn lr_at(&self, lr: f32, iteration: usize, total: usize) -> f32 {
         let slots: usize = self.lr_slots.iter().sum();
@@ -228,6 +241,9 @@ impl RefineParams {
         rate / 0.1
     }
 }
+
+/// L_p's weight relative to the paper's for faces without model normals ([`RefineParams::effective`]).
+pub const DEPTH_ONLY_PLANAR_FACTOR: f32 = 0.02;
 
 /// What a perspective model gave for the six faces.
 #[derive(Clone, Debug)]
@@ -314,6 +330,9 @@ pub async fn refine_with<S: cpu::Solver, P: ProgressSink + ?Sized>(
             s
         }
     };
+    prepare::derive_normals_without_model(&mut prepared, &scales_aligned, params);
+    let solver_params = params.effective(prepared.model_normals);
+    let params = &solver_params;
     if method == Method::Rpg360 {
         prepare::build_graphs(&mut prepared, &scales_aligned, params);
     }

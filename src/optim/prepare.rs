@@ -9,7 +9,9 @@ use glam::Vec3;
 
 use crate::geometry::{face_size_of, CubeFace, ErpFaceMap, ErpGrid, FaceSet, Image};
 
-use super::confidence::{confidence, normals_from_erp_depth, normals_from_face_depth};
+use super::confidence::{
+    confidence, normals_from_erp_depth, normals_from_face_depth, planarity_confidence, plane_fit_normals,
+};
 use super::graph::{grey, GeometryGuide, Graph};
 use super::{FacePredictions, RefineParams, SolveError};
 
@@ -62,6 +64,9 @@ pub struct Prepared {
     pub invalid_face_pixels: usize,
     /// Face size F.
     pub face_size: usize,
+    /// Whether the faces came with model normals; without them, [`derive_normals_without_model`]
+    /// replaces n̄ and m once the scales are aligned.
+    pub model_normals: bool,
 }
 
 /// Box-downsamples colour to `width`×`height`.
@@ -280,7 +285,41 @@ pub fn prepare(
             graph: None,
         });
     }
-    Ok(Prepared { levels, invalid_face_pixels: invalid, face_size })
+    Ok(Prepared { levels, invalid_face_pixels: invalid, face_size, model_normals: preds.normals_cam.is_some() })
+}
+
+/// Plane-fit window radius per level for depth-only faces, coarsest first (5×5 everywhere: a
+/// coarse level's pixel already spans several full-resolution ones).
+const PLANE_FIT_RADIUS: usize = 2;
+/// Neighbours further than this (relative depth) from the centre are left out of the fit.
+const PLANE_FIT_EDGE_REL: f32 = 0.05;
+
+/// For faces without model normals (issue 12): n̄ and m of every level from plane fits on the
+/// seam-aligned depth λ·D̄ ([`plane_fit_normals`], [`planarity_confidence`]), so that L_n and the
+/// data terms get normals that are not the noise of the depth itself, and a confidence that is
+/// low where the surface is not planar instead of 1 everywhere. No-op with model normals.
+pub fn derive_normals_without_model(prepared: &mut Prepared, scales: &[f32; 6], params: &RefineParams) {
+    if prepared.model_normals {
+        return;
+    }
+    for level in &mut prepared.levels {
+        let (w, h) = (level.grid.width(), level.grid.height());
+        let aligned: Vec<f32> = (0..level.len()).map(|i| scales[level.face[i] as usize] * level.depth_bar[i]).collect();
+        let (normals, residual) =
+            plane_fit_normals(&aligned, &level.valid, &level.dirs, w, h, PLANE_FIT_RADIUS, PLANE_FIT_EDGE_REL);
+        let conf = planarity_confidence(
+            &residual,
+            &level.depth_bar,
+            &level.valid,
+            w,
+            h,
+            [params.min_depth_m, params.max_depth_m],
+            params.confidence_clip,
+        );
+        level.confidence_sum = conf.iter().sum::<f32>().max(1e-6);
+        level.confidence = conf;
+        level.normal_bar = normals;
+    }
 }
 
 /// Builds every level's graph; the geometric edge term uses λ·D̄ with the aligned scales.
