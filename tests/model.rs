@@ -16,6 +16,8 @@ use tract_onnx::pb::{
 };
 use tract_onnx::prelude::*;
 
+#[path = "common/model_cache.rs"]
+mod model_cache;
 #[path = "common/onnx.rs"]
 mod onnx;
 use onnx::value_info;
@@ -171,17 +173,9 @@ fn bad_models_are_typed_errors_naming_the_model() {
     assert_eq!(spec.input_size(30), [32, 32]);
 }
 
-/// The model `rpg360 setup` caches (CI runs it before the tests, as the README does).
+/// The model `scripts/fetch_model.sh` / `rpg360 setup` caches.
 fn fastdepth_bytes() -> Vec<u8> {
-    let dir = std::env::var_os("RPG360_MODEL_DIR").map(PathBuf::from).unwrap_or_else(|| {
-        let base = std::env::var_os("XDG_CACHE_HOME")
-            .map(PathBuf::from)
-            .unwrap_or_else(|| PathBuf::from(std::env::var_os("HOME").unwrap_or_default()).join(".cache"));
-        base.join("rpg360/models")
-    });
-    let path = dir.join("fastdepth.onnx");
-    std::fs::read(&path)
-        .unwrap_or_else(|e| panic!("{}: {e}: run `rpg360 setup` first (scripts/test.sh does)", path.display()))
+    model_cache::fastdepth().1
 }
 
 fn panorama(name: &str) -> Image<[f32; 3]> {

@@ -135,7 +135,20 @@ pub fn confidence(
     let cos: Vec<f32> = (0..depth_bar.len())
         .map(|i| if valid[i] { normals_bar[i].dot(normals_from_depth[i]).max(0.0) } else { 0.0 })
         .collect();
-    let blurred = blur5(&cos, width, height);
+    blur_clip_mask(&cos, depth_bar, valid, width, height, range_m, clip)
+}
+
+/// The common end of both confidences: 5×5 blur, clip, 0 where depth is invalid or out of range.
+fn blur_clip_mask(
+    raw: &[f32],
+    depth_bar: &[f32],
+    valid: &[bool],
+    width: usize,
+    height: usize,
+    range_m: [f32; 2],
+    clip: [f32; 2],
+) -> Vec<f32> {
+    let blurred = blur5(raw, width, height);
     blurred
         .iter()
         .enumerate()
@@ -297,19 +310,7 @@ pub fn planarity_confidence(
             }
         })
         .collect();
-    let blurred = blur5(&raw, width, height);
-    blurred
-        .iter()
-        .enumerate()
-        .map(|(i, &c)| {
-            let d = depth_bar[i];
-            if valid[i] && d >= range_m[0] && d <= range_m[1] {
-                c.clamp(clip[0], clip[1])
-            } else {
-                0.0
-            }
-        })
-        .collect()
+    blur_clip_mask(&raw, depth_bar, valid, width, height, range_m, clip)
 }
 
 #[cfg(test)]
