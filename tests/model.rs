@@ -3,7 +3,7 @@
 //! golden reference output; the full pipeline end to end on a bundled panorama.
 #![cfg(all(not(target_arch = "wasm32"), feature = "onnx"))]
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 use prost::Message;
 use rpg360::geometry::{faces_from_erp_colour, Image};
