@@ -9,8 +9,8 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 log() { printf '[build_wasm] %s\n' "$*" >&2; }
-binaryen=${XDG_CACHE_HOME:-$HOME/.cache}/rpg360/tools/binaryen-132.0.0/node_modules/.bin
-if ! command -v wasm-pack >/dev/null 2>&1 || [ ! -x "$binaryen/wasm-opt" ]; then bash scripts/setup.sh; fi
+source scripts/tool_versions.sh
+if ! command -v wasm-pack >/dev/null 2>&1 || [ ! -x "$BINARYEN_BIN/wasm-opt" ]; then bash scripts/setup.sh; fi
 out=${RPG360_WASM_OUT:-target/wasm-pkg}
 profile=${RPG360_WASM_PROFILE:-wasm-release}
 wasm_opt=${RPG360_WASM_OPT:--Oz}
@@ -24,7 +24,7 @@ before=$(stat -c %s "$wasm")
 if [ "$wasm_opt" != none ]; then
   # The features rustc 1.95 targets by default for wasm32-unknown-unknown (LLVM's generic CPU);
   # wasm-opt must accept them all, and adds none.
-  "$binaryen/wasm-opt" "$wasm_opt" --strip-debug --strip-producers \
+  "$BINARYEN_BIN/wasm-opt" "$wasm_opt" --strip-debug --strip-producers \
     --enable-bulk-memory --enable-bulk-memory-opt --enable-call-indirect-overlong --enable-multivalue \
     --enable-mutable-globals --enable-nontrapping-float-to-int --enable-reference-types --enable-sign-ext --enable-simd \
     "$wasm" -o "$wasm.opt"

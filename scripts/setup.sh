@@ -3,9 +3,8 @@
 # step is skipped when what it installs is already there, so warm runs take seconds.
 set -euo pipefail
 
-WASM_BINDGEN_VERSION=0.2.130 # must equal the wasm-bindgen crate version pinned in Cargo.toml
-BINARYEN_VERSION=132.0.0     # wasm-opt for the release wasm; Debian's binaryen 108 breaks it (TOOLCHAIN.md)
-tools=${XDG_CACHE_HOME:-$HOME/.cache}/rpg360/tools
+# shellcheck source=tool_versions.sh
+source "$(dirname "$0")/tool_versions.sh"
 
 log() { printf '[setup] %s\n' "$*" >&2; }
 
@@ -38,11 +37,11 @@ if ! command -v wasm-pack >/dev/null 2>&1; then
   log "cargo install wasm-pack (about 2.5 minutes, once)"
   cargo install wasm-pack --locked
 fi
-binaryen=$tools/binaryen-$BINARYEN_VERSION
-if [ ! -x "$binaryen/node_modules/.bin/wasm-opt" ]; then
+binaryen=${BINARYEN_BIN%/node_modules/.bin}
+if [ ! -x "$BINARYEN_BIN/wasm-opt" ]; then
   log "npm install binaryen@$BINARYEN_VERSION into $binaryen (wasm-opt)"
   mkdir -p "$binaryen"
   (cd "$binaryen" && echo '{"private":true}' >package.json &&
     npm install --no-audit --no-fund --loglevel=error "binaryen@$BINARYEN_VERSION" >&2)
 fi
-log "ready: $(rustc --version), wasm-bindgen $(wasm-bindgen --version | awk '{print $2}'), wasm-opt $("$binaryen/node_modules/.bin/wasm-opt" --version | awk '{print $3}'), node $(node --version)"
+log "ready: $(rustc --version), wasm-bindgen $(wasm-bindgen --version | awk '{print $2}'), wasm-opt $("$BINARYEN_BIN/wasm-opt" --version | awk '{print $3}'), node $(node --version)"

@@ -80,17 +80,14 @@ const server = http.createServer((req, res) => {
     let body = file;
     let size = st.size;
     const extra = {};
-    for (const [enc, ext] of [['br', '.br'], ['gzip', '.gz']]) {
-      if (!new RegExp(`\\b${enc}\\b`).test(accepts)) continue;
-      const alt = fs.statSync(file + ext, { throwIfNoEntry: false });
-      if (alt?.isFile()) {
-        body = file + ext;
-        size = alt.size;
-        extra['Content-Encoding'] = enc;
-        break;
-      }
+    const alts = [['br', '.br'], ['gzip', '.gz']]
+      .map(([enc, ext]) => [enc, file + ext, fs.statSync(file + ext, { throwIfNoEntry: false })])
+      .filter(([, , alt]) => alt?.isFile());
+    if (alts.length) extra.Vary = 'Accept-Encoding';
+    const chosen = alts.find(([enc]) => new RegExp(`\\b${enc}\\b`).test(accepts));
+    if (chosen) {
+      [extra['Content-Encoding'], body, size] = [chosen[0], chosen[1], chosen[2].size];
     }
-    if (fs.existsSync(file + '.br') || fs.existsSync(file + '.gz')) extra.Vary = 'Accept-Encoding';
     res.writeHead(200, { ...headers, ...extra, 'Content-Type': type, 'Content-Length': size });
     if (req.method === 'HEAD') res.end();
     else fs.createReadStream(body).pipe(res);
