@@ -21,13 +21,18 @@ struct Case {
 }
 
 fn case(seed: u64, width: usize) -> Case {
+    case_with(seed, width, true)
+}
+
+/// `model_normals: false`: depth-only faces (plane-fit n̄, λ fixed, weaker L_p: issue 12).
+fn case_with(seed: u64, width: usize, model_normals: bool) -> Case {
     let scene = RoomScene::random(seed);
     let r = scene.render_erp(ErpGrid::from_width(width).unwrap());
     let sim = simulate_model(&scene.render_faces(CubeFace::new(width / 4).unwrap()), &ModelErrors::default(), seed);
     Case {
         rgb: r.rgb,
         gt: r.radial_depth_m,
-        preds: FacePredictions { z_depth_m: sim.z_depth_m, normals_cam: Some(sim.normals_cam) },
+        preds: FacePredictions { z_depth_m: sim.z_depth_m, normals_cam: model_normals.then_some(sim.normals_cam) },
     }
 }
 
@@ -65,8 +70,8 @@ fn gpu_and_cpu_solvers_agree() {
     let Some(gpu) = gpu_backend() else { return };
     let cpu = SolverBackend::cpu("reference");
     let params = RefineParams::default();
-    for (seed, width) in [(5u64, 256usize), (11, 512)] {
-        let c = case(seed, width);
+    for (seed, width, model_normals) in [(5u64, 256usize, true), (11, 512, true), (5, 256, false)] {
+        let c = case_with(seed, width, model_normals);
         let (a, b) = (run(&cpu, &c, &params), run(&gpu, &c, &params));
         assert_eq!(a.backend, "cpu");
         assert_eq!(b.backend, "webgpu", "{}", b.backend_reason);
@@ -76,7 +81,7 @@ fn gpu_and_cpu_solvers_agree() {
         let (median, p99, max) = (rel[rel.len() / 2], rel[rel.len() * 99 / 100], rel[rel.len() - 1]);
         let (ma, mb) = (metrics(&a, &c), metrics(&b, &c));
         let report = format!(
-            "room {seed} at {width}: per-pixel |ΔD|/D median {median:.2e}, p99 {p99:.2e}, max {max:.2e}\n  \
+            "room {seed} at {width} (model normals {model_normals}): per-pixel |ΔD|/D median {median:.2e}, p99 {p99:.2e}, max {max:.2e}\n  \
              CPU: AbsRel {:.4} F {:.2} IoU {:.2} Chamfer {:.4} λ {:?}\n  GPU: AbsRel {:.4} F {:.2} IoU {:.2} Chamfer {:.4} λ {:?}",
             ma.abs_rel, ma.f_score, ma.iou, ma.chamfer, a.scales_final, mb.abs_rel, mb.f_score, mb.iou, mb.chamfer, b.scales_final
         );
