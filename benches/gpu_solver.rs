@@ -70,7 +70,7 @@ mod native {
                 results.push(r);
             }
             let [a, b] = &results[..] else { continue };
-            if b.backend != "webgpu" {
+            if b.backend != rpg360::optim::Backend::WebGpu {
                 println!("  (the GPU did not run: {})", b.backend_reason);
                 continue;
             }

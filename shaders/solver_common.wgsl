@@ -1,9 +1,11 @@
 // Shared declarations of the GPU solver kernels (src/gpu/solver.rs prepends this file to each
-// kernel). Keep in sync with the #[repr(C)] Pod structs in src/gpu/layout.rs (sizes are tested).
+// kernel). The #[repr(C)] Pod structs in src/gpu/layout.rs mirror these structs, and every
+// constant below has its Rust twin in layout::WGSL_CONSTANTS: a native test checks sizes, field
+// offsets and values against naga's reading of this file.
 //
 // Conventions: one invocation per ERP pixel i = v·W + u of the level (row-major, row 0 at the
 // top), workgroups of 256 along x. Directions S are unit rays in the world frame of
-// src/geometry (x right, y down, z forward); depth is radial metres; P = D·S.
+// src/geometry (x right, y up, z forward); depth is radial metres; P = D·S.
 // vars[i]  = (n.x, n.y, n.z, D): the optimisation variables (n unnormalised).
 // geo[2i]  = (n̂, ‖n‖), geo[2i+1] = (P, D): derived once per iteration by solver_geometry.
 // grads[i] = (∂L/∂n, ∂L/∂D) (solver_plane_terms writes the pixel's own terms there first).
@@ -60,9 +62,16 @@ const S_GAUGE: u32 = 6u;
 const S_M: u32 = 8u;
 const S_V: u32 = 14u;
 const S_ITER: u32 = 20u;
-const PARTIALS: u32 = 9u;  // per workgroup: planar, |r|·m, |Δn|₁·m, ∂/∂λ_0..5 (unscaled)
+const PARTIALS: u32 = 9u;  // per workgroup, slots P_*: planar, |r|·m, |Δn|₁·m, ∂/∂λ_0..5 (unscaled)
+const P_PLANAR: u32 = 0u;
+const P_DEPTH: u32 = 1u;
+const P_NORMAL: u32 = 2u;
+const P_SCALE: u32 = 3u;
 const EPS_PLANE: f32 = 1e-12;
 const EPS_NORMAL: f32 = 1e-10;
+const EPS_LENGTH: f32 = 1e-12;
+const MIN_SCALE: f32 = 1e-3;
+const UPSAMPLE_SIGMA_LOG: f32 = 0.05;
 
 fn normalize_or(v: vec3<f32>, fallback: vec3<f32>) -> vec3<f32> {
     let len = length(v);

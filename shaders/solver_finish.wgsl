@@ -9,11 +9,11 @@
 @group(0) @binding(3) var<storage, read> steps: array<Step>;
 @group(0) @binding(4) var<storage, read_write> loss_log: array<vec4<f32>>;
 
-var<workgroup> red: array<array<f32, 256>, 9>;
+var<workgroup> red: array<array<f32, WG>, PARTIALS>;
 
-@compute @workgroup_size(256)
+@compute @workgroup_size(WG)
 fn main(@builtin(local_invocation_index) lid: u32) {
-    var acc: array<f32, 9>;
+    var acc: array<f32, PARTIALS>;
     for (var t = 0u; t < PARTIALS; t++) {
         acc[t] = 0.0;
     }
@@ -38,21 +38,21 @@ fn main(@builtin(local_invocation_index) lid: u32) {
         return;
     }
     let it = u32(state[S_ITER]);
-    let planar = red[0][0] * lp.inv_n;
-    let l_d = red[1][0] * lp.data_scale;
-    let l_n = red[2][0] * lp.data_scale;
+    let planar = red[P_PLANAR][0] * lp.inv_n;
+    let l_d = red[P_DEPTH][0] * lp.data_scale;
+    let l_n = red[P_NORMAL][0] * lp.data_scale;
     loss_log[it] = vec4<f32>(lp.w_planar * planar + lp.w_depth * l_d + lp.w_normal * l_n, planar, l_d, l_n);
     let st = steps[it];
     if (st.update == 1u) {
         var log_sum = 0.0;
         for (var c = 0u; c < 6u; c++) {
-            let g = red[3u + c][0] * lp.data_scale;
+            let g = red[P_SCALE + c][0] * lp.data_scale;
             let m = lp.beta1 * state[S_M + c] + (1.0 - lp.beta1) * g;
             let v = lp.beta2 * state[S_V + c] + (1.0 - lp.beta2) * g * g;
             state[S_M + c] = m;
             state[S_V + c] = v;
             let s = state[S_SCALE + c] - st.lr_scale * (m / st.c1) / (sqrt(v / st.c2) + lp.adam_eps);
-            state[S_SCALE + c] = max(s, 1e-3);
+            state[S_SCALE + c] = max(s, MIN_SCALE);
             log_sum += log(state[S_SCALE + c]);
         }
         let shift = exp(state[S_GAUGE] - log_sum / 6.0);

@@ -1,7 +1,7 @@
 // solver_gather (pass 2 of the gradient): pixel q gathers the terms it receives as somebody's
 // neighbour through the reverse adjacency (no scatter, no atomics), adds the L1 data terms under
 // the confidence mask, and maps ∂/∂n̂ through the normalisation: ∂/∂n = (I − n̂n̂ᵀ)/‖n‖ · ∂/∂n̂.
-// The workgroup's sums of |r|·m, ‖n̂ − n̄‖₁·m and ∂/∂λ_c go to partials[wg·9 + 1..9].
+// The workgroup's sums of |r|·m, ‖n̂ − n̄‖₁·m and ∂/∂λ_c go to partials[wg·9 + P_DEPTH..9].
 // Host: src/gpu/solver.rs; CPU reference: optim::loss::loss_and_gradient.
 
 @group(0) @binding(0) var<uniform> lp: LevelParams;
@@ -13,14 +13,16 @@
 @group(0) @binding(6) var<storage, read_write> partials: array<f32>;
 @group(0) @binding(7) var<storage, read> state: array<f32>;
 
-var<workgroup> red: array<array<f32, 256>, 8>;
+// Slots P_DEPTH..PARTIALS: every partial sum but the planar one (solver_plane_terms writes that).
+const GATHER_SLOTS: u32 = PARTIALS - P_DEPTH;
+var<workgroup> red: array<array<f32, WG>, GATHER_SLOTS>;
 
-@compute @workgroup_size(256)
+@compute @workgroup_size(WG)
 fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(local_invocation_index) lid: u32,
         @builtin(workgroup_id) wid: vec3<u32>) {
     let q = gid.x;
-    var acc: array<f32, 8>;
-    for (var t = 0u; t < 8u; t++) {
+    var acc: array<f32, GATHER_SLOTS>;
+    for (var t = 0u; t < GATHER_SLOTS; t++) {
         acc[t] = 0.0;
     }
     if (q < lp.n) {
@@ -47,26 +49,27 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(local_invocation
             gd += lp.w_depth * sign(res) * m * lp.data_scale;
             let dn = nq - p.normal_bar;
             gn += sign(dn) * (lp.w_normal * m * lp.data_scale);
-            acc[0] = abs(res) * m;
-            acc[1] = (abs(dn.x) + abs(dn.y) + abs(dn.z)) * m;
-            acc[2u + p.face] = -lp.w_depth * sign(res) * p.depth_bar * m;
+            // acc[t] is slot P_DEPTH + t.
+            acc[P_DEPTH - 1u] = abs(res) * m;
+            acc[P_NORMAL - 1u] = (abs(dn.x) + abs(dn.y) + abs(dn.z)) * m;
+            acc[P_SCALE - 1u + p.face] = -lp.w_depth * sign(res) * p.depth_bar * m;
         }
-        let len = max(g_q.w, 1e-12);
+        let len = max(g_q.w, EPS_LENGTH);
         grads[q] = vec4<f32>((gn - nq * dot(nq, gn)) / len, gd);
     }
-    for (var t = 0u; t < 8u; t++) {
+    for (var t = 0u; t < GATHER_SLOTS; t++) {
         red[t][lid] = acc[t];
     }
     workgroupBarrier();
     for (var stride = WG / 2u; stride > 0u; stride >>= 1u) {
         if (lid < stride) {
-            for (var t = 0u; t < 8u; t++) {
+            for (var t = 0u; t < GATHER_SLOTS; t++) {
                 red[t][lid] += red[t][lid + stride];
             }
         }
         workgroupBarrier();
     }
-    if (lid < 8u) {
-        partials[wid.x * PARTIALS + 1u + lid] = red[lid][0];
+    if (lid < GATHER_SLOTS) {
+        partials[wid.x * PARTIALS + P_DEPTH + lid] = red[lid][0];
     }
 }

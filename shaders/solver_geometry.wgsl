@@ -6,7 +6,7 @@
 @group(0) @binding(2) var<storage, read> vars: array<vec4<f32>>;
 @group(0) @binding(3) var<storage, read_write> geo: array<vec4<f32>>;
 
-@compute @workgroup_size(256)
+@compute @workgroup_size(WG)
 fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
     let i = gid.x;
     if (i >= lp.n) {

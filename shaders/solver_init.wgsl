@@ -5,7 +5,7 @@
 @group(0) @binding(2) var<storage, read_write> vars: array<vec4<f32>>;
 @group(0) @binding(3) var<storage, read> state: array<f32>;
 
-@compute @workgroup_size(256)
+@compute @workgroup_size(WG)
 fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
     let i = gid.x;
     if (i >= lp.n) {

@@ -2,7 +2,7 @@
 // factors that pass 2 (solver_gather) needs, as in optim::loss:
 //   e_ij = w_ij n̂_i·(P_i − P_j), g_i = √(Σ_j e_ij² + ε_p), h_ij = √(‖n̂_i − n̂_j‖² + ε_n)
 //   factors[i·K + s] = (e_is·w_is / g_i, α·w_is / h_is); grads[i] = (∂/∂n̂_i own, ∂/∂D_i own)
-// and the workgroup's sum of g_i + α Σ_j w_ij h_ij into partials[wg·9 + 0]. Edges are
+// and the workgroup's sum of g_i + α Σ_j w_ij h_ij into partials[wg·9 + P_PLANAR]. Edges are
 // (neighbour index, weight bits); weight 0 marks padding. Host: src/gpu/solver.rs.
 
 @group(0) @binding(0) var<uniform> lp: LevelParams;
@@ -13,9 +13,9 @@
 @group(0) @binding(5) var<storage, read_write> grads: array<vec4<f32>>;
 @group(0) @binding(6) var<storage, read_write> partials: array<f32>;
 
-var<workgroup> red: array<f32, 256>;
+var<workgroup> red: array<f32, WG>;
 
-@compute @workgroup_size(256)
+@compute @workgroup_size(WG)
 fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(local_invocation_index) lid: u32,
         @builtin(workgroup_id) wid: vec3<u32>) {
     let i = gid.x;
@@ -66,6 +66,6 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(local_invocation
         workgroupBarrier();
     }
     if (lid == 0u) {
-        partials[wid.x * PARTIALS] = red[0];
+        partials[wid.x * PARTIALS + P_PLANAR] = red[0];
     }
 }

@@ -8,9 +8,7 @@
 @group(0) @binding(3) var<storage, read_write> vars: array<vec4<f32>>;
 @group(0) @binding(4) var<storage, read> state: array<f32>;
 
-const SIGMA_LOG: f32 = 0.05;
-
-@compute @workgroup_size(256)
+@compute @workgroup_size(WG)
 fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
     let i = gid.x;
     if (i >= lp.n) {
@@ -28,7 +26,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
     let y0 = floor(yc);
     let fx = xc - x0;
     let fy = yc - y0;
-    let inv_2s2 = 1.0 / (2.0 * SIGMA_LOG * SIGMA_LOG);
+    let inv_2s2 = 1.0 / (2.0 * UPSAMPLE_SIGMA_LOG * UPSAMPLE_SIGMA_LOG);
     var wsum = 0.0;
     var dsum = 0.0;
     var nsum = vec3<f32>(0.0);

@@ -8,8 +8,9 @@
 //! reports itself as a CPU device): the CPU solver is faster than a rasteriser emulating a GPU on
 //! the same cores (measured: 8.8× natively on lavapipe, 24× in Chromium on SwiftShader).
 
-use crate::optim::cpu::{CpuSolver, SolveOutput, Solver};
-use crate::optim::prepare::Prepared;
+use crate::optim::cpu::CpuSolver;
+use crate::optim::prepare::Problem;
+use crate::optim::solver::{SolveOutput, Solver};
 use crate::optim::{RefineParams, SolveError};
 use crate::progress::ProgressSink;
 
@@ -22,6 +23,16 @@ pub enum BackendChoice {
     Gpu,
     /// The CPU.
     Cpu,
+}
+
+impl std::fmt::Display for BackendChoice {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            BackendChoice::Auto => "auto",
+            BackendChoice::Gpu => "gpu",
+            BackendChoice::Cpu => "cpu",
+        })
+    }
 }
 
 impl std::str::FromStr for BackendChoice {
@@ -132,7 +143,7 @@ impl SolverBackend {
 impl Solver for SolverBackend {
     async fn solve<P: ProgressSink + ?Sized>(
         &self,
-        prepared: &Prepared,
+        problem: &Problem,
         initial_scales: [f32; 6],
         params: &RefineParams,
         progress: &mut P,
@@ -143,10 +154,10 @@ impl Solver for SolverBackend {
         if let Some(gpu) = &self.gpu {
             use crate::gpu::SolveFailure;
             let how = if self.choice == BackendChoice::Gpu { "asked for" } else { "auto" };
-            match gpu.check_fits(prepared, params) {
+            match gpu.check_fits(problem, params) {
                 Err(e) if self.choice == BackendChoice::Gpu => return Err(SolveError::GpuUnavailable(e.to_string())),
                 Err(e) => why_cpu = format!("auto: {e}; the CPU solver ran instead"),
-                Ok(()) => match gpu.try_solve(prepared, initial_scales, params, progress).await {
+                Ok(()) => match gpu.try_solve(problem, initial_scales, params, progress).await {
                     Ok(mut out) => {
                         out.backend_reason = format!("{how}: {}", out.backend_reason);
                         return Ok(out);
@@ -158,7 +169,7 @@ impl Solver for SolverBackend {
                 },
             }
         }
-        let mut out = CpuSolver.solve(prepared, initial_scales, params, progress).await?;
+        let mut out = CpuSolver.solve(problem, initial_scales, params, progress).await?;
         out.backend_reason = format!("{why_cpu} — {}", out.backend_reason);
         Ok(out)
     }

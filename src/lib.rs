@@ -18,6 +18,7 @@ pub mod geometry;
 #[cfg(feature = "gpu")]
 pub mod gpu;
 pub mod io;
+pub mod js_options;
 pub mod metrics;
 #[cfg(feature = "onnx")]
 pub mod model;
@@ -30,7 +31,7 @@ pub mod synth;
 #[cfg(target_arch = "wasm32")]
 pub mod web;
 
-pub use error::{Error, Result};
+pub use error::{Error, ErrorCode, Result};
 pub use geometry::{CubeFace, ErpFaceMap, ErpGrid, Face, FaceSet, GeometryError, Image};
 pub use metrics::{evaluate_depth, DepthMetrics, EvalOptions};
 pub use synth::RoomScene;

@@ -3,7 +3,8 @@
 
 use crate::geometry::{faces_from_erp_colour, FaceSet, Image};
 use crate::model::{DepthModel, ModelError, OutputMeaning};
-use crate::optim::cpu::{CpuSolver, Solver};
+use crate::optim::cpu::CpuSolver;
+use crate::optim::Solver;
 use crate::optim::{refine_with, FacePredictions, Method, RefineParams, RefineResult, SolveError};
 use crate::progress::{run_ready, ProgressSink, Stage};
 

@@ -43,6 +43,9 @@ pub enum Stage {
 }
 
 impl Stage {
+    /// Every stage's name, in order: the JS `Stage` union (npm/index.d.ts is tested against it).
+    pub const NAMES: [&'static str; 8] = ["decode", "model", "split", "inference", "prepare", "align", "solve", "done"];
+
     /// The stage's name as the JS API spells it.
     pub fn name(&self) -> &'static str {
         match self {
@@ -106,5 +109,17 @@ mod tests {
         }
         assert_eq!(seen, ["decode", "split", "done"]);
         assert_eq!(Stage::Inference { done: 2, total: 6 }.fraction(), (2, 6));
+        let p = Progress { level: 0, levels: 1, iteration: 0, iterations: 1, loss: 0.0 };
+        let all = [
+            Stage::Decode,
+            Stage::Model,
+            Stage::Split,
+            Stage::Inference { done: 0, total: 6 },
+            Stage::Prepare,
+            Stage::Align,
+            Stage::Solve(p),
+            Stage::Done,
+        ];
+        assert_eq!(all.map(|s| s.name()), Stage::NAMES);
     }
 }

@@ -10,7 +10,7 @@ use rpg360::backend::{BackendChoice, SolverBackend};
 use rpg360::geometry::{CubeFace, ErpGrid, Image};
 use rpg360::gpu::GpuOptions;
 use rpg360::metrics::{evaluate_depth, DepthMetrics, EvalOptions};
-use rpg360::optim::{refine_with, FacePredictions, Method, RefineParams, RefineResult, SolveError};
+use rpg360::optim::{refine_with, Backend, FacePredictions, Method, RefineParams, RefineResult, SolveError};
 use rpg360::progress::{ProgressSink, Stage};
 use rpg360::synth::{simulate_model, ModelErrors, RoomScene};
 
@@ -73,8 +73,8 @@ fn gpu_and_cpu_solvers_agree() {
     for (seed, width, model_normals) in [(5u64, 256usize, true), (11, 512, true), (5, 256, false)] {
         let c = case_with(seed, width, model_normals);
         let (a, b) = (run(&cpu, &c, &params), run(&gpu, &c, &params));
-        assert_eq!(a.backend, "cpu");
-        assert_eq!(b.backend, "webgpu", "{}", b.backend_reason);
+        assert_eq!(a.backend, Backend::Cpu);
+        assert_eq!(b.backend, Backend::WebGpu, "{}", b.backend_reason);
         let mut rel: Vec<f32> =
             a.radial_depth_m.pixels.iter().zip(&b.radial_depth_m.pixels).map(|(x, y)| (x - y).abs() / x).collect();
         rel.sort_by(f32::total_cmp);
@@ -121,7 +121,7 @@ fn no_adapter_means_the_cpu_result_and_says_why() {
     let params = RefineParams::default();
     let r = run(&auto, &c, &params);
     let reference = run(&SolverBackend::cpu("reference"), &c, &params);
-    assert_eq!(r.backend, "cpu");
+    assert_eq!(r.backend, Backend::Cpu);
     assert!(r.backend_reason.contains("no GPU"), "{}", r.backend_reason);
     assert_eq!(r.radial_depth_m.pixels, reference.radial_depth_m.pixels, "the CPU result, exactly");
     let forced = pollster::block_on(SolverBackend::select_with(BackendChoice::Gpu, &none)).unwrap_err();
@@ -137,7 +137,7 @@ fn a_device_lost_mid_run_falls_back_to_the_cpu() {
     let params = RefineParams::default();
     let r = run(&gpu, &c, &params);
     let reference = run(&SolverBackend::cpu("reference"), &c, &params);
-    assert_eq!(r.backend, "cpu");
+    assert_eq!(r.backend, Backend::Cpu);
     assert!(r.backend_reason.contains("failed mid-run"), "{}", r.backend_reason);
     assert_eq!(r.radial_depth_m.pixels, reference.radial_depth_m.pixels);
 }

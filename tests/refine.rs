@@ -76,7 +76,7 @@ fn rpg360_is_no_worse_than_seam_and_its_loss_falls_at_every_level() {
         .iter()
         .all(|d| d.is_finite() && *d >= params.min_depth_m && *d <= params.max_depth_m));
     assert!(rpg.normals_world.pixels.iter().all(|n| (n.length() - 1.0).abs() < 1e-3));
-    assert!(rpg.backend.starts_with("cpu"));
+    assert_eq!(rpg.backend, rpg360::optim::Backend::Cpu);
 }
 
 #[test]

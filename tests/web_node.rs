@@ -13,10 +13,24 @@ fn png_rgb(w: u32, h: u32) -> Vec<u8> {
     rpg360::io::encode_png_rgb(&img).unwrap()
 }
 
-fn message(err: wasm_bindgen::JsError) -> String {
-    let v: JsValue = err.into();
+/// The message of an error from a synchronous export, which must be an `Error` with one of
+/// the library's codes (the same codes as the asynchronous API).
+fn message(v: JsValue) -> String {
     assert!(v.is_instance_of::<js_sys::Error>(), "errors reach JS as Error objects");
-    String::from(v.unchecked_into::<js_sys::Error>().message())
+    let code = js_sys::Reflect::get(&v, &"code".into()).ok().and_then(|c| c.as_string());
+    let e = v.unchecked_into::<js_sys::Error>();
+    let known = rpg360::ErrorCode::ALL.map(|c| c.as_str());
+    assert!(
+        code.as_deref().is_some_and(|c| known.contains(&c)),
+        "the error '{}' has code {code:?}, not one of {known:?}",
+        String::from(e.message())
+    );
+    String::from(e.message())
+}
+
+/// The code of an error from a synchronous export.
+fn code_of(v: JsValue) -> String {
+    js_sys::Reflect::get(&v, &"code".into()).ok().and_then(|c| c.as_string()).unwrap_or_default()
 }
 
 use wasm_bindgen::JsCast;
@@ -43,6 +57,8 @@ fn splits_a_panorama_into_six_rgba_faces() {
 #[wasm_bindgen_test]
 fn bad_panoramas_are_js_errors_with_a_clear_message() {
     assert!(message(split_panorama(&png_rgb(60, 40), None).unwrap_err()).contains("twice as wide"));
+    assert_eq!(code_of(split_panorama(&png_rgb(60, 40), None).unwrap_err()), "BAD_ASPECT");
+    assert_eq!(code_of(split_panorama(b"not an image at all", None).unwrap_err()), "BAD_IMAGE");
     assert!(message(split_panorama(b"not an image at all", None).unwrap_err()).contains("not a PNG or JPEG"));
     let png = png_rgb(64, 32);
     assert!(message(split_panorama(&png[..png.len() / 2], None).unwrap_err()).contains("cannot decode"));

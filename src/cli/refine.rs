@@ -6,6 +6,7 @@ use clap::Args;
 use rpg360::backend::{BackendChoice, SolverBackend};
 use rpg360::geometry::{FaceSet, Image};
 use rpg360::io as rio;
+use rpg360::js_options::{DEFAULT_BACKEND, DEFAULT_METHOD};
 use rpg360::optim::{refine_with, FacePredictions, Method, RefineParams};
 
 use super::{in_file, make_dir, read, write, CliError, CliResult};
@@ -41,54 +42,54 @@ pub struct RefineArgs {
 #[derive(Args, Debug)]
 pub struct SolverArgs {
     /// naive (merge only), seam (robust face alignment) or rpg360 (alignment + graph optimisation).
-    #[arg(long, default_value = "rpg360")]
+    #[arg(long, default_value_t = DEFAULT_METHOD)]
     pub method: Method,
     /// Solver backend: auto (a hardware GPU when one exists and the problem fits, else the CPU),
     /// gpu (the wgpu solver, or an error), cpu.
-    #[arg(long, default_value = "cpu")]
+    #[arg(long, default_value_t = DEFAULT_BACKEND.to_string())]
     backend: String,
     /// Valid depth range, lower end (metres).
-    #[arg(long, default_value_t = 0.01)]
+    #[arg(long, default_value_t = RefineParams::default().min_depth_m)]
     min_depth: f32,
     /// Valid depth range, upper end (metres; outdoor scenes need more).
-    #[arg(long, default_value_t = 10.0)]
+    #[arg(long, default_value_t = RefineParams::default().max_depth_m)]
     max_depth: f32,
     /// Neighbour window (odd, pixels).
-    #[arg(long, default_value_t = 9)]
+    #[arg(long, default_value_t = RefineParams::default().window)]
     window: usize,
     /// Neighbours kept per pixel.
-    #[arg(long, default_value_t = 20)]
+    #[arg(long, default_value_t = RefineParams::default().neighbours)]
     neighbours: usize,
     /// Texture bandwidth σ_Q.
-    #[arg(long, default_value_t = 0.07)]
+    #[arg(long, default_value_t = RefineParams::default().sigma_texture)]
     sigma_texture: f32,
     /// Spatial bandwidth σ_s (pixels).
-    #[arg(long, default_value_t = 3.0)]
+    #[arg(long, default_value_t = RefineParams::default().sigma_spatial)]
     sigma_spatial: f32,
     /// Geometric edge bandwidth σ_g (relative point-to-plane distance; 0 = paper's texture-only graph).
-    #[arg(long, default_value_t = 0.05)]
+    #[arg(long, default_value_t = RefineParams::default().sigma_geometry)]
     sigma_geometry: f32,
     /// α: normal smoothness inside L_p.
-    #[arg(long, default_value_t = 0.5)]
+    #[arg(long, default_value_t = RefineParams::default().alpha)]
     alpha: f32,
     /// Weight of L_p.
-    #[arg(long, default_value_t = 50.0)]
+    #[arg(long, default_value_t = RefineParams::default().w_planar)]
     w_planar: f32,
     /// Weight of L_d.
-    #[arg(long, default_value_t = 0.5)]
+    #[arg(long, default_value_t = RefineParams::default().w_depth)]
     w_depth: f32,
     /// Weight of L_n.
-    #[arg(long, default_value_t = 10.0)]
+    #[arg(long, default_value_t = RefineParams::default().w_normal)]
     w_normal: f32,
     /// Confidence clip, lower end.
-    #[arg(long, default_value_t = 0.35)]
+    #[arg(long, default_value_t = RefineParams::default().confidence_clip[0])]
     confidence_min: f32,
-    /// Iterations per level, coarsest first.
-    #[arg(long, default_value = "300,150,30", value_parser = parse3::<usize>)]
-    iterations: [usize; 3],
-    /// Base learning rate per level, coarsest first.
-    #[arg(long, default_value = "0.5,0.05,0.005", value_parser = parse3::<f32>)]
-    learning_rates: [f32; 3],
+    /// Iterations per level, coarsest first [default: METHOD.md's 300,150,30].
+    #[arg(long, value_parser = parse3::<usize>)]
+    iterations: Option<[usize; 3]>,
+    /// Base learning rate per level, coarsest first [default: 0.5,0.05,0.005].
+    #[arg(long, value_parser = parse3::<f32>)]
+    learning_rates: Option<[f32; 3]>,
     /// Depth step per unit learning rate (metres).
     #[arg(long)]
     depth_lr: Option<f32>,
@@ -134,8 +135,8 @@ impl SolverArgs {
             w_depth: self.w_depth,
             w_normal: self.w_normal,
             confidence_clip: [self.confidence_min, 1.0],
-            iterations: self.iterations,
-            learning_rates: self.learning_rates,
+            iterations: self.iterations.unwrap_or(d.iterations),
+            learning_rates: self.learning_rates.unwrap_or(d.learning_rates),
             depth_lr_m: self.depth_lr.unwrap_or(d.depth_lr_m),
             normal_lr: self.normal_lr.unwrap_or(d.normal_lr),
             scale_lr: self.scale_lr.unwrap_or(d.scale_lr),

@@ -1,6 +1,6 @@
 //! The wgpu backend of the solver (WebGPU in browsers; Vulkan, Metal, DX12 or GL natively, e.g.
-//! Mesa's lavapipe in CI). It implements [`crate::optim::cpu::Solver`], the interface of the CPU
-//! reference, with WGSL kernels in `shaders/` (validated by naga in a native test, so a WGSL
+//! Mesa's lavapipe in CI). It implements [`crate::optim::solver::Solver`], the interface of the CPU
+//! reference, as [`crate::optim::solver::LevelKernels`] under the shared schedule driver, with WGSL kernels in `shaders/` (validated by naga in a native test, so a WGSL
 //! error fails `cargo test` without any GPU). Nothing in optim depends on this module.
 
 pub mod context;

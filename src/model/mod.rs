@@ -42,6 +42,16 @@ pub enum ModelError {
     BadInputSize(usize),
 }
 
+impl ModelError {
+    /// The error's [`crate::error::ErrorCode`].
+    pub fn code(&self) -> crate::error::ErrorCode {
+        match self {
+            ModelError::BadValues { .. } => crate::error::ErrorCode::ModelOutput,
+            _ => crate::error::ErrorCode::BadModel,
+        }
+    }
+}
+
 /// Everything needed to run a model (from its manifest entry, or given by the caller).
 #[derive(Clone, Debug, PartialEq)]
 pub struct ModelSpec {

@@ -1,54 +1,23 @@
-//! The CPU solver: the reference implementation of [`Solver`] (Adam, the step schedule, three
-//! levels coarsest first, clamping, λ shared across levels, gauge fixed after every step).
-
-use std::future::Future;
+//! The CPU solver: the reference implementation of [`Solver`]. Its per-level kernels (Adam,
+//! clamping, the gauge after every step, the edge-aware upsampling between levels) plug into the
+//! one schedule driver, [`super::solver::drive`], that the GPU solver runs under too.
 
 use glam::Vec3;
 
-pub use crate::progress::Progress;
 use crate::progress::{run_ready, ProgressSink, Stage};
 
+use super::graph::Graph;
 use super::loss::{loss_and_gradient, Gradient, LossParts};
-use super::prepare::{Level, Prepared};
-use super::{LevelLog, RefineParams, SolveError};
-
-/// What a solver returns at full resolution.
-#[derive(Clone, Debug)]
-pub struct SolveOutput {
-    /// Refined radial depth (metres).
-    pub depth_m: Vec<f32>,
-    /// Refined unit normals.
-    pub normals: Vec<Vec3>,
-    /// Final λ_c.
-    pub scales: [f32; 6],
-    /// Loss log per level.
-    pub levels: Vec<LevelLog>,
-    /// Which backend ran ("cpu" or "webgpu").
-    pub backend: &'static str,
-    /// Why that backend ran.
-    pub backend_reason: String,
-}
-
-/// The solver interface: the CPU reference here, a GPU implementation elsewhere. Async because
-/// GPU readback is async on the web.
-pub trait Solver {
-    /// Runs the optimisation from the aligned scales, reporting [`Stage::Solve`] to `progress`
-    /// (a `Break` answer cancels: [`SolveError::Cancelled`]).
-    fn solve<P: ProgressSink + ?Sized>(
-        &self,
-        prepared: &Prepared,
-        initial_scales: [f32; 6],
-        params: &RefineParams,
-        progress: &mut P,
-    ) -> impl Future<Output = Result<SolveOutput, SolveError>>;
-}
+use super::prepare::{Level, Problem};
+use super::solver::{drive, log_geomean, Backend, FinalVars, LevelKernels, LevelPlan, SolveOutput, Solver};
+use super::{RefineParams, SolveError};
 
 /// The CPU reference solver (multi-threaded natively, single-threaded in wasm).
 #[derive(Clone, Copy, Debug, Default)]
 pub struct CpuSolver;
 
 /// Width of the log-depth bandwidth of the edge-aware upsampling (≈ 5 % depth difference).
-const UPSAMPLE_SIGMA_LOG: f32 = 0.05;
+pub const UPSAMPLE_SIGMA_LOG: f32 = 0.05;
 
 /// Edge-aware ×2 upsampling of depth and normals: bilinear weights of the 2×2 coarse
 /// neighbours times a range weight on log depth against the finer level's λ·D̄ (the guide).
@@ -103,21 +72,18 @@ pub fn upsample(
 
 struct Adam {
     moments: Vec<(f32, f32)>,
-    t: i32,
 }
 
 impl Adam {
     fn new(n: usize) -> Self {
-        Self { moments: vec![(0.0, 0.0); n], t: 0 }
+        Self { moments: vec![(0.0, 0.0); n] }
     }
 }
 
 const ADAM_CHUNK: usize = 8192;
 
-fn adam_step(x: &mut [f32], g: &[f32], st: &mut Adam, lr: f32, [b1, b2, eps]: [f32; 3]) {
-    st.t += 1;
-    let c1 = 1.0 - b1.powi(st.t);
-    let c2 = 1.0 - b2.powi(st.t);
+/// One Adam step with the bias corrections `c1`, `c2` of the step (1 − β^t).
+fn adam_step(x: &mut [f32], g: &[f32], st: &mut Adam, lr: f32, [b1, b2, eps]: [f32; 3], c1: f32, c2: f32) {
     super::par::for_each_chunk_pair_mut(x, &mut st.moments, ADAM_CHUNK, 1, |chunk, xs, ms| {
         let base = chunk * ADAM_CHUNK;
         for (k, (x, (m, v))) in xs.iter_mut().zip(ms.iter_mut()).enumerate() {
@@ -129,125 +95,129 @@ fn adam_step(x: &mut [f32], g: &[f32], st: &mut Adam, lr: f32, [b1, b2, eps]: [f
     });
 }
 
-fn log_geomean(s: &[f32; 6]) -> f32 {
-    s.iter().map(|x| x.ln()).sum::<f32>() / 6.0
+/// Smallest λ a step may leave (before the gauge shift).
+pub const MIN_SCALE: f32 = 1e-3;
+
+/// The variables of one level on the CPU, with their Adam moments and gradient scratch.
+pub struct CpuVars {
+    depth: Vec<f32>,
+    normal: Vec<Vec3>,
+    scales: [f32; 6],
+    grad: Gradient,
+    adam_d: Adam,
+    adam_n: Adam,
+    adam_s: Adam,
+}
+
+/// The CPU's per-level kernels for [`drive`].
+struct CpuKernels<'a> {
+    params: &'a RefineParams,
+}
+
+impl LevelKernels for CpuKernels<'_> {
+    type Error = SolveError;
+    type Vars = CpuVars;
+    const BACKEND: Backend = Backend::Cpu;
+
+    fn chunk(&self, plan: &LevelPlan) -> usize {
+        // Nothing to sync: return at each loss sample, so progress and cancellation keep pace.
+        plan.log_every()
+    }
+
+    async fn begin_level(
+        &mut self,
+        level: &Level,
+        _graph: &Graph,
+        _plan: &LevelPlan,
+        coarse: Option<(CpuVars, &Level)>,
+        scales: &[f32; 6],
+    ) -> Result<CpuVars, SolveError> {
+        let (lo, hi) = (self.params.min_depth_m, self.params.max_depth_m);
+        let (mut depth, normal, scales) = match coarse {
+            None => {
+                let depth = (0..level.len()).map(|i| scales[level.face[i] as usize] * level.depth_bar[i]).collect();
+                (depth, level.normal_bar.clone(), *scales)
+            }
+            Some((v, coarse_level)) => {
+                let (d, n) = upsample(coarse_level, &v.depth, &v.normal, level, &v.scales);
+                (d, n, v.scales)
+            }
+        };
+        depth.iter_mut().for_each(|d| *d = d.clamp(lo, hi));
+        let n = level.len();
+        Ok(CpuVars {
+            depth,
+            normal,
+            scales,
+            grad: Gradient::zeros(n),
+            adam_d: Adam::new(n),
+            adam_n: Adam::new(3 * n),
+            adam_s: Adam::new(6),
+        })
+    }
+
+    async fn run(
+        &mut self,
+        v: &mut CpuVars,
+        level: &Level,
+        graph: &Graph,
+        plan: &LevelPlan,
+        first: usize,
+        last: usize,
+        losses: &mut Vec<LossParts>,
+    ) -> Result<(), SolveError> {
+        let params = self.params;
+        let (lo, hi) = (params.min_depth_m, params.max_depth_m);
+        for it in first..=last {
+            let parts = loss_and_gradient(level, graph, &v.depth, &v.normal, &v.scales, params, &mut v.grad);
+            losses.push(parts);
+            let step = plan.step(params, it);
+            if !parts.total.is_finite() || !step.update {
+                break; // the driver reports the divergence; the last evaluation only records the loss
+            }
+            let (c1, c2) = (step.c1, step.c2);
+            adam_step(&mut v.depth, &v.grad.depth, &mut v.adam_d, step.lr_depth, params.adam, c1, c2);
+            let flat_n: &mut [f32] = bytemuck::cast_slice_mut(v.normal.as_mut_slice());
+            let flat_g: &[f32] = bytemuck::cast_slice(v.grad.normal.as_slice());
+            adam_step(flat_n, flat_g, &mut v.adam_n, step.lr_normal, params.adam, c1, c2);
+            let gs: Vec<f32> = v.grad.scale.iter().map(|&g| g as f32).collect();
+            adam_step(&mut v.scales, &gs, &mut v.adam_s, step.lr_scale, params.adam, c1, c2);
+            v.depth.iter_mut().for_each(|d| *d = d.clamp(lo, hi));
+            v.scales.iter_mut().for_each(|s| *s = s.max(MIN_SCALE));
+            let shift = (plan.gauge - log_geomean(&v.scales)).exp();
+            v.scales.iter_mut().for_each(|s| *s *= shift);
+        }
+        Ok(())
+    }
+
+    async fn finish(&mut self, v: CpuVars, _level: &Level) -> Result<FinalVars, SolveError> {
+        Ok(FinalVars { depth_m: v.depth, normals: v.normal, scales: v.scales })
+    }
 }
 
 impl CpuSolver {
     /// [`Solver::solve`] with a closure sink, on this thread (it never waits).
     pub fn solve_sync(
         &self,
-        prepared: &Prepared,
+        problem: &Problem,
         initial_scales: [f32; 6],
         params: &RefineParams,
         progress: &mut dyn FnMut(Stage),
     ) -> Result<SolveOutput, SolveError> {
-        run_ready(self.solve_async(prepared, initial_scales, params, progress)).unwrap_or(Err(
-            SolveError::BadParameter { name: "progress", value: 0.0, why: "a closure sink never waits" },
-        ))
-    }
-
-    /// The body of [`Solver::solve`]: awaits the sink at each progress report (every 1/30 of a
-    /// level), so that a web caller can yield and cancel.
-    pub async fn solve_async<P: ProgressSink + ?Sized>(
-        &self,
-        prepared: &Prepared,
-        initial_scales: [f32; 6],
-        params: &RefineParams,
-        progress: &mut P,
-    ) -> Result<SolveOutput, SolveError> {
-        params.validate()?;
-        let (lo, hi) = (params.min_depth_m, params.max_depth_m);
-        let gauge = log_geomean(&initial_scales);
-        let mut scales = initial_scales;
-        let mut depth: Vec<f32> = Vec::new();
-        let mut normal: Vec<Vec3> = Vec::new();
-        let mut logs = Vec::new();
-        for (l, level) in prepared.levels.iter().enumerate() {
-            let Some(graph) = &level.graph else {
-                return Err(SolveError::BadParameter {
-                    name: "graph",
-                    value: l as f64,
-                    why: "the problem was prepared without graphs",
-                });
-            };
-            let start = web_time::Instant::now();
-            if l == 0 {
-                depth = (0..level.len()).map(|i| scales[level.face[i] as usize] * level.depth_bar[i]).collect();
-                normal = level.normal_bar.clone();
-            } else {
-                (depth, normal) = upsample(&prepared.levels[l - 1], &depth, &normal, level, &scales);
-            }
-            depth.iter_mut().for_each(|d| *d = d.clamp(lo, hi));
-            // The schedule is indexed from the full-resolution end: a prepared problem may hold
-            // fewer levels (then the finest ones are run).
-            let sched = params.iterations.len() - prepared.levels.len() + l;
-            let iters = params.iterations[sched];
-            let base_lr = params.learning_rates[sched];
-            let n = level.len();
-            let mut grad = Gradient::zeros(n);
-            let (mut adam_d, mut adam_n, mut adam_s) = (Adam::new(n), Adam::new(3 * n), Adam::new(6));
-            let log_every = (iters / 30).max(1);
-            let mut log = Vec::new();
-            for it in 0..=iters {
-                let parts: LossParts = loss_and_gradient(level, graph, &depth, &normal, &scales, params, &mut grad);
-                if !parts.total.is_finite() {
-                    return Err(SolveError::Diverged { level: l, iteration: it, loss: parts.total });
-                }
-                if it % log_every == 0 || it == iters {
-                    log.push((it, parts.total, parts.planar, parts.depth, parts.normal));
-                    let p = Progress {
-                        level: l,
-                        levels: prepared.levels.len(),
-                        iteration: it,
-                        iterations: iters,
-                        loss: parts.total,
-                    };
-                    if progress.report(Stage::Solve(p)).await.is_break() {
-                        return Err(SolveError::Cancelled);
-                    }
-                }
-                if it == iters {
-                    break; // the last evaluation only records the final loss
-                }
-                let lr = params.lr_at(base_lr, it, iters);
-                adam_step(&mut depth, &grad.depth, &mut adam_d, lr * params.depth_lr_m, params.adam);
-                let flat_n: &mut [f32] = bytemuck::cast_slice_mut(normal.as_mut_slice());
-                let flat_g: &[f32] = bytemuck::cast_slice(grad.normal.as_slice());
-                adam_step(flat_n, flat_g, &mut adam_n, lr * params.normal_lr, params.adam);
-                let gs: Vec<f32> = grad.scale.iter().map(|&g| g as f32).collect();
-                adam_step(&mut scales, &gs, &mut adam_s, lr * params.scale_lr, params.adam);
-                depth.iter_mut().for_each(|d| *d = d.clamp(lo, hi));
-                scales.iter_mut().for_each(|s| *s = s.max(1e-3));
-                let shift = (gauge - log_geomean(&scales)).exp();
-                scales.iter_mut().for_each(|s| *s *= shift);
-            }
-            logs.push(LevelLog {
-                level: l,
-                width: level.grid.width(),
-                iterations: iters,
-                loss: log,
-                seconds: start.elapsed().as_secs_f64(),
-            });
-        }
-        let normals = normal
-            .iter()
-            .zip(&prepared.levels[prepared.levels.len() - 1].dirs)
-            .map(|(n, s)| n.normalize_or(-*s))
-            .collect();
-        Ok(SolveOutput { depth_m: depth, normals, scales, levels: logs, backend: "cpu", backend_reason: String::new() })
+        run_ready(self.solve(problem, initial_scales, params, progress))
+            .unwrap_or(Err(SolveError::Internal("the CPU solver waited on a closure sink")))
     }
 }
 
 impl Solver for CpuSolver {
     async fn solve<P: ProgressSink + ?Sized>(
         &self,
-        prepared: &Prepared,
+        problem: &Problem,
         initial_scales: [f32; 6],
         params: &RefineParams,
         progress: &mut P,
     ) -> Result<SolveOutput, SolveError> {
-        let mut out = self.solve_async(prepared, initial_scales, params, progress).await?;
+        let mut out = drive(&mut CpuKernels { params }, problem, initial_scales, params, progress).await?;
         out.backend_reason = format!(
             "CPU reference solver{}",
             if cfg!(target_arch = "wasm32") { ", single-threaded" } else { ", multi-threaded" }

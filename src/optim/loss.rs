@@ -20,8 +20,26 @@ use super::par;
 use super::prepare::Level;
 use super::RefineParams;
 
-const EPS_PLANE: f32 = 1e-12;
-const EPS_NORMAL: f32 = 1e-10;
+/// ε_p inside g_i's square root (the WGSL kernels use the same constant: gpu::layout checks it).
+pub const EPS_PLANE: f32 = 1e-12;
+/// ε_n inside h_ij's square root.
+pub const EPS_NORMAL: f32 = 1e-10;
+/// Smallest ‖n‖ the normalisation divides by.
+pub const EPS_LENGTH: f32 = 1e-12;
+
+/// Slots of the per-chunk (CPU) and per-workgroup (GPU) partial sums, in the same order on both.
+pub mod partial {
+    /// Σ (g_i + α Σ_j w_ij h_ij).
+    pub const PLANAR: usize = 0;
+    /// Σ |r_i| m_i.
+    pub const DEPTH: usize = 1;
+    /// Σ ‖n̂_i − n̄_i‖₁ m_i.
+    pub const NORMAL: usize = 2;
+    /// ∂/∂λ_0 … ∂/∂λ_5 (unscaled by 1/Σm), six slots from here.
+    pub const SCALE: usize = 3;
+    /// Number of slots.
+    pub const LEN: usize = 9;
+}
 
 /// The loss terms (unweighted) and the weighted total.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
@@ -195,7 +213,7 @@ pub fn loss_and_gradient(
             gn += Vec3A::new(sign(dn.x), sign(dn.y), sign(dn.z)) * (wn * m * data_scale);
         }
         // Through the normalisation n̂ = n/‖n‖.
-        let len = Vec3A::from(normal[q]).length().max(1e-12);
+        let len = Vec3A::from(normal[q]).length().max(EPS_LENGTH);
         let g_n = (gn - nq * nq.dot(gn)) / len;
         (gd, g_n.into())
     };
@@ -217,10 +235,10 @@ pub fn loss_and_gradient(
     // Reductions: the loss terms and ∂L/∂λ (in f64), per chunk then summed in chunk order so the
     // result does not depend on the thread count.
     let chunks = n.div_ceil(CHUNK);
-    let partial: Vec<[f64; 9]> = par::map_range(chunks, |chunk| {
-        let mut acc = [0.0f64; 9];
+    let partials: Vec<[f64; partial::LEN]> = par::map_range(chunks, |chunk| {
+        let mut acc = [0.0f64; partial::LEN];
         for q in chunk * CHUNK..((chunk + 1) * CHUNK).min(n) {
-            acc[8] += own[q].planar as f64;
+            acc[partial::PLANAR] += own[q].planar as f64;
             let m = level.confidence[q] as f64;
             if m == 0.0 {
                 continue;
@@ -228,22 +246,22 @@ pub fn loss_and_gradient(
             let c = level.face[q] as usize;
             let dbar = level.depth_bar[q] as f64;
             let r = depth[q] as f64 - scale[c] as f64 * dbar;
-            acc[6] += r.abs() * m;
-            acc[c] -= wd as f64 * (sign(r as f32) as f64) * dbar * m;
+            acc[partial::DEPTH] += r.abs() * m;
+            acc[partial::SCALE + c] -= wd as f64 * (sign(r as f32) as f64) * dbar * m;
             let dn = nhat[q] - Vec3A::from(level.normal_bar[q]);
-            acc[7] += (dn.x.abs() + dn.y.abs() + dn.z.abs()) as f64 * m;
+            acc[partial::NORMAL] += (dn.x.abs() + dn.y.abs() + dn.z.abs()) as f64 * m;
         }
         acc
     });
-    let mut total = [0.0f64; 9];
-    for acc in &partial {
+    let mut total = [0.0f64; partial::LEN];
+    for acc in &partials {
         for (t, a) in total.iter_mut().zip(acc) {
             *t += a;
         }
     }
-    let planar = total[8] / n as f64;
-    let (l_d, l_n) = (total[6], total[7]);
-    let g_scale: [f64; 6] = std::array::from_fn(|c| total[c]);
+    let planar = total[partial::PLANAR] / n as f64;
+    let (l_d, l_n) = (total[partial::DEPTH], total[partial::NORMAL]);
+    let g_scale: [f64; 6] = std::array::from_fn(|c| total[partial::SCALE + c]);
     let ds = data_scale as f64;
     grad.scale = g_scale.map(|g| g * ds);
     LossParts {
@@ -262,22 +280,22 @@ mod tests {
     use crate::optim::FacePredictions;
     use crate::synth::{RoomScene, SplitMix64};
 
-    fn small_problem() -> (Level, RefineParams) {
+    fn small_problem() -> (Level, Graph, RefineParams) {
         let grid = ErpGrid::new(64, 32).unwrap();
         let scene = RoomScene::random(4);
         let rgb = scene.render_erp(grid).rgb;
         let faces = scene.render_faces(CubeFace::new(16).unwrap());
         let preds = FacePredictions { z_depth_m: faces.z_depth_m, normals_cam: Some(faces.normals_cam) };
         let params = RefineParams::default();
-        let mut prepared = prepare(&rgb, &preds, &params, true, true).unwrap();
-        crate::optim::prepare::build_graphs(&mut prepared, &[1.0; 6], &params);
-        (prepared.levels.into_iter().next_back().unwrap(), params)
+        let prepared = prepare(&rgb, &preds, &params, crate::optim::Method::Seam).unwrap();
+        let problem = crate::optim::prepare::Problem::new(prepared, &[1.0; 6], &params).unwrap();
+        let (level, graph) = problem.level(0);
+        (level.clone(), graph.clone(), params)
     }
 
     #[test]
     fn gradient_matches_central_finite_differences() {
-        let (level, params) = small_problem();
-        let graph = level.graph.clone().unwrap();
+        let (level, graph, params) = small_problem();
         let n = level.len();
         let mut rng = SplitMix64::new(99);
         // A generic point: depth and normals perturbed away from every kink.

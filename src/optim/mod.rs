@@ -8,7 +8,9 @@
 //!   geometric mean 1. It is the `seam` method, and the initialisation of `rpg360`.
 //! - [`loss`]: L = 50·L_p + 0.5·L_d + 10·L_n with hand-derived gradients (checked against central
 //!   finite differences in tests).
-//! - [`cpu`]: Adam, the step schedule, three levels coarsest first, clamping.
+//! - [`solver`]: the [`solver::Solver`] interface, its output, and the one level-schedule driver
+//!   (schedule, gauge, loss log, progress, cancellation) that both backends plug kernels into.
+//! - [`cpu`]: the CPU reference kernels: Adam, clamping, the edge-aware upsampling between levels.
 //!
 //! Deviations from the paper's text, each measured (see the bench `refine`):
 //! - Learning rates are per variable group: the schedule's lr (0.5, 0.05, 0.005) multiplies
@@ -24,12 +26,14 @@ pub mod graph;
 pub mod loss;
 mod par;
 pub mod prepare;
+pub mod solver;
 
 use glam::Vec3;
 use serde::Serialize;
 
 use crate::geometry::{FaceSet, GeometryError, Image};
 use crate::progress::{run_ready, ProgressSink, Stage};
+pub use solver::{Backend, SolveOutput, Solver};
 
 /// Errors of the solver.
 #[derive(Debug, thiserror::Error, PartialEq)]
@@ -52,6 +56,9 @@ pub enum SolveError {
     /// The GPU was asked for (`--backend gpu`, `backend: 'webgpu'`) but cannot run this problem.
     #[error("the GPU solver is unavailable: {0}")]
     GpuUnavailable(String),
+    /// An invariant of rpg360 itself did not hold (a bug, whatever the input).
+    #[error("internal error: {0} (a bug in rpg360; please report it)")]
+    Internal(&'static str),
     /// The optimisation produced non-finite values (a bug or a diverging schedule).
     #[error(
         "the optimisation diverged at level {level}, iteration {iteration} (loss {loss}); try a smaller learning rate"
@@ -69,6 +76,23 @@ pub enum Method {
     Seam,
     /// Seam alignment, then the graph optimisation.
     Rpg360,
+}
+
+impl Method {
+    /// The name the CLI and JS use.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Method::Naive => "naive",
+            Method::Seam => "seam",
+            Method::Rpg360 => "rpg360",
+        }
+    }
+}
+
+impl std::fmt::Display for Method {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.as_str())
+    }
 }
 
 impl std::str::FromStr for Method {
@@ -292,8 +316,8 @@ pub struct RefineResult {
     pub levels: Vec<LevelLog>,
     /// Face pixels whose depth was not finite, ≤ 0, or out of range (masked and filled).
     pub invalid_face_pixels: usize,
-    /// Which backend ran: "cpu" or "webgpu".
-    pub backend: &'static str,
+    /// Which backend ran.
+    pub backend: Backend,
     /// Why that backend ran (and, after a fallback, what failed on the GPU).
     pub backend_reason: String,
     /// Seconds spent preparing (merge, confidence, graph) and aligning.
@@ -301,7 +325,7 @@ pub struct RefineResult {
 }
 
 /// Merges, aligns and (for `rpg360`) optimises with the given solver.
-pub async fn refine_with<S: cpu::Solver, P: ProgressSink + ?Sized>(
+pub async fn refine_with<S: Solver, P: ProgressSink + ?Sized>(
     solver: &S,
     rgb: &Image<[f32; 3]>,
     preds: &FacePredictions,
@@ -313,7 +337,7 @@ pub async fn refine_with<S: cpu::Solver, P: ProgressSink + ?Sized>(
     if progress.report(Stage::Prepare).await.is_break() {
         return Err(SolveError::Cancelled);
     }
-    let mut prepared = prepare::prepare(rgb, preds, params, method == Method::Rpg360, method != Method::Rpg360)?;
+    let mut prepared = prepare::prepare(rgb, preds, params, method)?;
     let full = &prepared.levels[prepared.levels.len() - 1];
     let (w, h) = (full.grid.width(), full.grid.height());
     if progress.report(Stage::Align).await.is_break() {
@@ -333,16 +357,16 @@ pub async fn refine_with<S: cpu::Solver, P: ProgressSink + ?Sized>(
     prepare::derive_normals_without_model(&mut prepared, &scales_aligned, params);
     let solver_params = params.effective(prepared.model_normals);
     let params = &solver_params;
-    if method == Method::Rpg360 {
-        prepare::build_graphs(&mut prepared, &scales_aligned, params);
-    }
-
-    let prepare_seconds = start.elapsed().as_secs_f64();
-    let full = &prepared.levels[prepared.levels.len() - 1];
-    let (depth, normals, scales_final, levels, backend, backend_reason) = if method == Method::Rpg360 {
-        let out = solver.solve(&prepared, scales_aligned, params, progress).await?;
-        (out.depth_m, out.normals, out.scales, out.levels, out.backend, out.backend_reason)
+    let (prepared, depth, normals, scales_final, levels, backend, backend_reason, prepare_seconds) = if method
+        == Method::Rpg360
+    {
+        let problem = prepare::Problem::new(prepared, &scales_aligned, params)?;
+        let prepare_seconds = start.elapsed().as_secs_f64();
+        let out = solver.solve(&problem, scales_aligned, params, progress).await?;
+        let prepared = problem.into_prepared();
+        (prepared, out.depth_m, out.normals, out.scales, out.levels, out.backend, out.backend_reason, prepare_seconds)
     } else {
+        let full = &prepared.levels[prepared.levels.len() - 1];
         let depth = (0..full.len())
             .map(|i| {
                 (scales_aligned[full.face[i] as usize] * full.depth_bar[i])
@@ -350,8 +374,11 @@ pub async fn refine_with<S: cpu::Solver, P: ProgressSink + ?Sized>(
             })
             .collect();
         let why = format!("the {method:?} method has no optimisation; merge and alignment run on the CPU");
-        (depth, full.normal_bar.clone(), scales_aligned, Vec::new(), "cpu", why)
+        let normals = full.normal_bar.clone();
+        let prepare_seconds = start.elapsed().as_secs_f64();
+        (prepared, depth, normals, scales_aligned, Vec::new(), Backend::Cpu, why, prepare_seconds)
     };
+    let full = &prepared.levels[prepared.levels.len() - 1];
     Ok(RefineResult {
         method,
         radial_depth_m: Image { width: w, height: h, pixels: depth },
@@ -378,9 +405,8 @@ pub fn refine(
     progress: &mut dyn FnMut(Stage),
 ) -> Result<RefineResult, SolveError> {
     // The CPU solver with a closure sink never waits.
-    run_ready(refine_with(&cpu::CpuSolver, rgb, preds, method, params, progress)).unwrap_or(Err(
-        SolveError::BadParameter { name: "solver", value: 0.0, why: "an asynchronous solver needs refine_with" },
-    ))
+    run_ready(refine_with(&cpu::CpuSolver, rgb, preds, method, params, progress))
+        .unwrap_or(Err(SolveError::Internal("the CPU solver waited on a closure sink")))
 }
 
 #[cfg(test)]

@@ -13,7 +13,7 @@ use super::confidence::{
     confidence, normals_from_erp_depth, normals_from_face_depth, planarity_confidence, plane_fit_normals,
 };
 use super::graph::{grey, GeometryGuide, Graph};
-use super::{FacePredictions, RefineParams, SolveError};
+use super::{FacePredictions, Method, RefineParams, SolveError};
 
 /// Number of pyramid levels.
 pub const LEVELS: usize = 3;
@@ -37,10 +37,8 @@ pub struct Level {
     pub confidence_sum: f32,
     /// Face index per pixel.
     pub face: Vec<u8>,
-    /// Grey level of the colour at this level (kept for the graph, `rpg360` only).
-    pub grey: Option<Image<f32>>,
-    /// The neighbour graph (built by [`build_graphs`] once the scales are known, `rpg360` only).
-    pub graph: Option<Graph>,
+    /// Grey level of the colour at this level (the graph's texture term).
+    pub grey: Image<f32>,
 }
 
 impl Level {
@@ -190,15 +188,13 @@ fn sanitise(preds: &FacePredictions, cam: CubeFace) -> (FaceSet<f32>, FaceSet<Ve
     (depth, normals, invalid)
 }
 
-/// Builds every level from the panorama colour and the face predictions.
-/// `with_graph`: build the neighbour graphs (needed by the `rpg360` method only).
-/// `only_full`: build only the full-resolution level (`naive`, `seam`).
+/// Builds the levels `method` needs from the panorama colour and the face predictions: the whole
+/// pyramid for `rpg360`, the full resolution only for `naive` and `seam`.
 pub fn prepare(
     rgb: &Image<[f32; 3]>,
     preds: &FacePredictions,
     params: &RefineParams,
-    with_graph: bool,
-    only_full: bool,
+    method: Method,
 ) -> Result<Prepared, SolveError> {
     params.validate()?;
     let full = ErpGrid::new(rgb.width, rgb.height)?;
@@ -241,7 +237,7 @@ pub fn prepare(
         });
     }
 
-    let first = if only_full { LEVELS - 1 } else { 0 };
+    let first = if method == Method::Rpg360 { 0 } else { LEVELS - 1 };
     let mut levels = Vec::new();
     for l in first..LEVELS {
         let grid = level_grid(full, l)?;
@@ -281,8 +277,7 @@ pub fn prepare(
             confidence: conf,
             confidence_sum,
             face: merged.face_index.pixels,
-            grey: with_graph.then(|| grey(&downsample_rgb(rgb, w, h))),
-            graph: None,
+            grey: grey(&downsample_rgb(rgb, w, h)),
         });
     }
     Ok(Prepared { levels, invalid_face_pixels: invalid, face_size, model_normals: preds.normals_cam.is_some() })
@@ -322,24 +317,78 @@ pub fn derive_normals_without_model(prepared: &mut Prepared, scales: &[f32; 6], 
     }
 }
 
-/// Builds every level's graph; the geometric edge term uses λ·D̄ with the aligned scales.
-pub fn build_graphs(prepared: &mut Prepared, scales: &[f32; 6], params: &RefineParams) {
-    for level in &mut prepared.levels {
-        let Some(grey) = &level.grey else { continue };
-        let depth: Vec<f32> = (0..level.len()).map(|i| scales[level.face[i] as usize] * level.depth_bar[i]).collect();
-        let guide = (params.sigma_geometry > 0.0).then_some(GeometryGuide {
-            depth_m: &depth,
-            normals: &level.normal_bar,
-            dirs: &level.dirs,
-            sigma_rel: params.sigma_geometry,
-        });
-        level.graph = Some(Graph::build(
-            grey,
-            params.window,
-            params.neighbours,
-            params.sigma_texture,
-            params.sigma_spatial,
-            guide,
-        ));
+/// What the solver runs on: the prepared levels, each with its neighbour graph (built once the
+/// scales are aligned: the geometric edge term uses λ·D̄). A level without a graph cannot exist.
+#[derive(Clone, Debug)]
+pub struct Problem {
+    prepared: Prepared,
+    graphs: Vec<Graph>,
+}
+
+impl Problem {
+    /// Builds every level's graph. Errors only on a `Prepared` without levels (never one that
+    /// [`prepare`] made).
+    pub fn new(prepared: Prepared, scales: &[f32; 6], params: &RefineParams) -> Result<Self, SolveError> {
+        if prepared.levels.is_empty() {
+            return Err(SolveError::Internal("a prepared problem without levels"));
+        }
+        let graphs = prepared
+            .levels
+            .iter()
+            .map(|level| {
+                let depth: Vec<f32> =
+                    (0..level.len()).map(|i| scales[level.face[i] as usize] * level.depth_bar[i]).collect();
+                let guide = (params.sigma_geometry > 0.0).then_some(GeometryGuide {
+                    depth_m: &depth,
+                    normals: &level.normal_bar,
+                    dirs: &level.dirs,
+                    sigma_rel: params.sigma_geometry,
+                });
+                Graph::build(
+                    &level.grey,
+                    params.window,
+                    params.neighbours,
+                    params.sigma_texture,
+                    params.sigma_spatial,
+                    guide,
+                )
+            })
+            .collect();
+        Ok(Self { prepared, graphs })
+    }
+
+    /// The levels with their graphs, coarsest first (never empty).
+    pub fn levels(&self) -> impl ExactSizeIterator<Item = (&Level, &Graph)> {
+        self.prepared.levels.iter().zip(&self.graphs)
+    }
+
+    /// Number of levels (at least 1).
+    pub fn len(&self) -> usize {
+        self.graphs.len()
+    }
+
+    /// Always false: a problem has at least one level.
+    pub fn is_empty(&self) -> bool {
+        false
+    }
+
+    /// Level `l` with its graph.
+    pub fn level(&self, l: usize) -> (&Level, &Graph) {
+        (&self.prepared.levels[l], &self.graphs[l])
+    }
+
+    /// The full-resolution level.
+    pub fn finest(&self) -> &Level {
+        &self.prepared.levels[self.graphs.len() - 1]
+    }
+
+    /// The prepared levels without the graphs.
+    pub fn prepared(&self) -> &Prepared {
+        &self.prepared
+    }
+
+    /// Gives the prepared levels back (the graphs are dropped).
+    pub fn into_prepared(self) -> Prepared {
+        self.prepared
     }
 }

@@ -6,124 +6,18 @@
 use std::ops::ControlFlow;
 
 use js_sys::{Object, Reflect, Uint8Array};
-use serde::Deserialize;
 use wasm_bindgen::prelude::*;
 use wasm_bindgen::JsCast;
 
 use crate::backend::{BackendChoice, SolverBackend};
-use crate::geometry::{ErpGrid, FaceSet, GeometryError, Image};
-use crate::io::IoError;
-use crate::model::ModelError;
-use crate::optim::{refine_with, FacePredictions, Method, RefineParams, SolveError};
+use crate::geometry::{ErpGrid, Image};
+use crate::optim::{refine_with, Method, RefineParams};
 use crate::progress::{ProgressSink, Stage};
 
-use super::{faces_from_js, facts_from_js, output_of, RefineOutput};
-
-/// A JS `Error` with a `code` property.
-fn coded(code: &str, message: impl std::fmt::Display) -> JsValue {
-    let e = js_sys::Error::new(&message.to_string());
-    let _ = Reflect::set(&e, &"code".into(), &code.into());
-    e.into()
-}
-
-fn geometry_code(e: &GeometryError) -> &'static str {
-    match e {
-        GeometryError::NotTwoToOne { .. } => "BAD_ASPECT",
-        GeometryError::TooSmall { .. } => "TOO_SMALL",
-        GeometryError::TooLarge { .. } => "TOO_LARGE",
-        _ => "BAD_OPTION",
-    }
-}
-
-fn solve_code(e: &SolveError) -> &'static str {
-    match e {
-        SolveError::Geometry(g) => geometry_code(g),
-        SolveError::TooSmallForLevels { .. } => "TOO_SMALL",
-        SolveError::NoValidDepth { .. } => "MODEL_OUTPUT",
-        SolveError::BadParameter { .. } => "BAD_OPTION",
-        SolveError::Cancelled => "CANCELLED",
-        SolveError::GpuUnavailable(_) => "GPU_UNAVAILABLE",
-        SolveError::Diverged { .. } => "SOLVE_FAILED",
-    }
-}
-
-/// The code of a library error.
-fn error_code(e: &crate::Error) -> &'static str {
-    match e {
-        crate::Error::Geometry(g) => geometry_code(g),
-        crate::Error::Io(IoError::Geometry(g)) => geometry_code(g),
-        crate::Error::Io(_) => "BAD_IMAGE",
-        crate::Error::Solve(s) => solve_code(s),
-        crate::Error::Model(ModelError::BadValues { .. }) => "MODEL_OUTPUT",
-        crate::Error::Model(_) => "BAD_MODEL",
-        crate::Error::Metrics(_) => "INTERNAL",
-    }
-}
-
-fn lib_err(e: impl Into<crate::Error>) -> JsValue {
-    let e = e.into();
-    coded(error_code(&e), &e)
-}
-
-/// Solver parameters as JS spells them; unset ones keep METHOD.md's defaults.
-#[derive(Deserialize, Default)]
-#[serde(rename_all = "camelCase", deny_unknown_fields)]
-struct ParamsJs {
-    iterations: Option<[usize; 3]>,
-    learning_rates: Option<[f32; 3]>,
-    min_depth_m: Option<f32>,
-    max_depth_m: Option<f32>,
-    window: Option<usize>,
-    neighbours: Option<usize>,
-    sigma_texture: Option<f32>,
-    sigma_spatial: Option<f32>,
-    sigma_geometry: Option<f32>,
-    alpha: Option<f32>,
-    w_planar: Option<f32>,
-    w_depth: Option<f32>,
-    w_normal: Option<f32>,
-    depth_lr_m: Option<f32>,
-    normal_lr: Option<f32>,
-    scale_lr: Option<f32>,
-    camera_height_m: Option<f32>,
-}
-
-impl ParamsJs {
-    fn apply(self) -> RefineParams {
-        let d = RefineParams::default();
-        RefineParams {
-            iterations: self.iterations.unwrap_or(d.iterations),
-            learning_rates: self.learning_rates.unwrap_or(d.learning_rates),
-            min_depth_m: self.min_depth_m.unwrap_or(d.min_depth_m),
-            max_depth_m: self.max_depth_m.unwrap_or(d.max_depth_m),
-            window: self.window.unwrap_or(d.window),
-            neighbours: self.neighbours.unwrap_or(d.neighbours),
-            sigma_texture: self.sigma_texture.unwrap_or(d.sigma_texture),
-            sigma_spatial: self.sigma_spatial.unwrap_or(d.sigma_spatial),
-            sigma_geometry: self.sigma_geometry.unwrap_or(d.sigma_geometry),
-            alpha: self.alpha.unwrap_or(d.alpha),
-            w_planar: self.w_planar.unwrap_or(d.w_planar),
-            w_depth: self.w_depth.unwrap_or(d.w_depth),
-            w_normal: self.w_normal.unwrap_or(d.w_normal),
-            depth_lr_m: self.depth_lr_m.unwrap_or(d.depth_lr_m),
-            normal_lr: self.normal_lr.unwrap_or(d.normal_lr),
-            scale_lr: self.scale_lr.unwrap_or(d.scale_lr),
-            camera_height_m: self.camera_height_m.or(d.camera_height_m),
-            ..d
-        }
-    }
-}
-
-#[derive(Deserialize, Default)]
-#[serde(rename_all = "camelCase", deny_unknown_fields)]
-struct OptionsJs {
-    method: Option<String>,
-    face_size: Option<usize>,
-    backend: Option<String>,
-    facts: Option<serde::de::IgnoredAny>,
-    params: Option<ParamsJs>,
-    max_pixels: Option<usize>,
-}
+use super::errors::{bad_option, check_keys, coded, lib_err};
+use super::{facts_from_js, output_of, predictions_from_js, RefineOutput};
+use crate::error::ErrorCode;
+use crate::js_options::{field_names, OptionsJs, ParamsJs, DEFAULT_BACKEND, DEFAULT_MAX_PIXELS, DEFAULT_METHOD};
 
 /// Options, parsed and checked.
 struct Options {
@@ -135,54 +29,19 @@ struct Options {
     max_pixels: usize,
 }
 
-const DEFAULT_MAX_PIXELS: usize = 4096 * 2048;
-
-const OPTION_KEYS: [&str; 6] = ["method", "faceSize", "backend", "facts", "params", "maxPixels"];
-const PARAM_KEYS: [&str; 17] = [
-    "iterations",
-    "learningRates",
-    "minDepthM",
-    "maxDepthM",
-    "window",
-    "neighbours",
-    "sigmaTexture",
-    "sigmaSpatial",
-    "sigmaGeometry",
-    "alpha",
-    "wPlanar",
-    "wDepth",
-    "wNormal",
-    "depthLrM",
-    "normalLr",
-    "scaleLr",
-    "cameraHeightM",
-];
-
-/// serde-wasm-bindgen reads only the fields it knows, so a misspelt option would be ignored in
-/// silence: refuse unknown keys by name instead.
-fn check_keys(value: &JsValue, what: &str, known: &[&str]) -> Result<(), JsValue> {
-    let Some(obj) = value.dyn_ref::<Object>() else { return Ok(()) };
-    for key in Object::keys(obj).iter().filter_map(|k| k.as_string()) {
-        if !known.contains(&key.as_str()) {
-            return Err(coded("BAD_OPTION", format!("{what}.{key} is not an option (known: {})", known.join(", "))));
-        }
-    }
-    Ok(())
-}
-
 fn parse_options(options: &JsValue) -> Result<Options, JsValue> {
-    check_keys(options, "options", &OPTION_KEYS)?;
+    check_keys(options, "options", field_names::<OptionsJs>())?;
     if !(options.is_undefined() || options.is_null()) {
         check_keys(
             &Reflect::get(options, &"params".into()).unwrap_or(JsValue::UNDEFINED),
             "options.params",
-            &PARAM_KEYS,
+            field_names::<ParamsJs>(),
         )?;
     }
     let raw: OptionsJs = if options.is_undefined() || options.is_null() {
         OptionsJs::default()
     } else {
-        serde_wasm_bindgen::from_value(options.clone()).map_err(|e| coded("BAD_OPTION", format!("options: {e}")))?
+        serde_wasm_bindgen::from_value(options.clone()).map_err(|e| bad_option(format!("options: {e}")))?
     };
     let facts = if raw.facts.is_some() {
         Reflect::get(options, &"facts".into()).unwrap_or(JsValue::UNDEFINED)
@@ -190,17 +49,17 @@ fn parse_options(options: &JsValue) -> Result<Options, JsValue> {
         JsValue::UNDEFINED
     };
     let method = match raw.method.as_deref() {
-        None => Method::Rpg360,
-        Some(m) => m.parse().map_err(|e: String| coded("BAD_OPTION", format!("options.method: {e}")))?,
+        None => DEFAULT_METHOD,
+        Some(m) => m.parse().map_err(|e: String| bad_option(format!("options.method: {e}")))?,
     };
     let backend = match raw.backend.as_deref() {
-        None => BackendChoice::Auto,
-        Some(b) => b.parse().map_err(|e: String| coded("BAD_OPTION", format!("options.backend: {e}")))?,
+        None => DEFAULT_BACKEND,
+        Some(b) => b.parse().map_err(|e: String| bad_option(format!("options.backend: {e}")))?,
     };
     let params = raw.params.unwrap_or_default().apply();
-    params.validate().map_err(|e| coded("BAD_OPTION", format!("options.params: {e}")))?;
+    params.validate().map_err(|e| bad_option(format!("options.params: {e}")))?;
     if raw.face_size == Some(0) {
-        return Err(coded("BAD_OPTION", "options.faceSize must be a positive number of pixels"));
+        return Err(bad_option("options.faceSize must be a positive number of pixels"));
     }
     Ok(Options {
         method,
@@ -215,7 +74,7 @@ fn parse_options(options: &JsValue) -> Result<Options, JsValue> {
 fn check_pixels(width: usize, height: usize, max_pixels: usize) -> Result<(), JsValue> {
     if width.saturating_mul(height) > max_pixels {
         return Err(coded(
-            "TOO_LARGE",
+            ErrorCode::TooLarge,
             format!(
                 "the panorama is {width}×{height} = {} pixels, more than the limit of {max_pixels} (options.maxPixels); downscale it first",
                 width * height
@@ -231,12 +90,12 @@ fn panorama_from_js(image: &JsValue, max_pixels: usize) -> Result<Image<[f32; 3]
         // Read the size from the header first: a huge panorama is refused before it is decoded.
         let reader = image::ImageReader::new(std::io::Cursor::new(&bytes))
             .with_guessed_format()
-            .map_err(|e| coded("BAD_IMAGE", format!("cannot read the image: {e}")))?;
+            .map_err(|e| coded(ErrorCode::BadImage, format!("cannot read the image: {e}")))?;
         if reader.format().is_none() {
-            return Err(coded("BAD_IMAGE", "the image bytes are not a PNG or JPEG file"));
+            return Err(coded(ErrorCode::BadImage, "the image bytes are not a PNG or JPEG file"));
         }
         let (w, h) = reader.into_dimensions().map_err(|e| {
-            coded("BAD_IMAGE", format!("cannot decode the image: {e} (is the file a complete PNG or JPEG?)"))
+            coded(ErrorCode::BadImage, format!("cannot decode the image: {e} (is the file a complete PNG or JPEG?)"))
         })?;
         check_pixels(w as usize, h as usize, max_pixels)?;
         return crate::io::decode_panorama(&bytes).map_err(lib_err);
@@ -244,7 +103,7 @@ fn panorama_from_js(image: &JsValue, max_pixels: usize) -> Result<Image<[f32; 3]
     let get = |k: &str| Reflect::get(image, &k.into()).ok().filter(|v| !v.is_undefined());
     let (Some(w), Some(h), Some(data)) = (get("width"), get("height"), get("data")) else {
         return Err(coded(
-            "BAD_IMAGE",
+            ErrorCode::BadImage,
             "image must be the bytes of a PNG/JPEG (Uint8Array or ArrayBuffer) or an ImageData-like { width, height, data }",
         ));
     };
@@ -256,11 +115,11 @@ fn panorama_from_js(image: &JsValue, max_pixels: usize) -> Result<Image<[f32; 3]
     } else if data.is_instance_of::<Uint8Array>() {
         Uint8Array::from(data).to_vec()
     } else {
-        return Err(coded("BAD_IMAGE", "image.data must be a Uint8Array or Uint8ClampedArray of RGBA bytes"));
+        return Err(coded(ErrorCode::BadImage, "image.data must be a Uint8Array or Uint8ClampedArray of RGBA bytes"));
     };
     if data.len() != w * h * 4 {
         return Err(coded(
-            "BAD_IMAGE",
+            ErrorCode::BadImage,
             format!("image.data holds {} bytes, but {w}×{h} RGBA needs {}", data.len(), w * h * 4),
         ));
     }
@@ -361,7 +220,7 @@ async fn open_backend(method: Method, choice: BackendChoice) -> Result<SolverBac
 }
 
 fn cancelled() -> JsValue {
-    coded("CANCELLED", "cancelled")
+    coded(ErrorCode::Cancelled, "cancelled")
 }
 
 /// The full pipeline on a panorama with a user-supplied ONNX model (docs/wasm-api.md).
@@ -379,14 +238,14 @@ pub async fn estimate_depth(
         return Err(stop(&mut sink, cancelled()));
     }
     let rgb = panorama_from_js(&image, opts.max_pixels)?;
-    let model_bytes = bytes_of(&model)
-        .ok_or_else(|| coded("BAD_MODEL", "model must be the bytes of an ONNX file (Uint8Array or ArrayBuffer)"))?;
+    let model_bytes = bytes_of(&model).ok_or_else(|| {
+        coded(ErrorCode::BadModel, "model must be the bytes of an ONNX file (Uint8Array or ArrayBuffer)")
+    })?;
     let face_size = opts.face_size.unwrap_or(rgb.width / 4);
     if sink.report(Stage::Model).await.is_break() {
         return Err(stop(&mut sink, cancelled()));
     }
-    let facts = facts_from_js(&opts.facts)
-        .map_err(|e| coded("BAD_OPTION", String::from(js_sys::Error::from(JsValue::from(e)).message())))?;
+    let facts = facts_from_js(&opts.facts)?;
     let manifest = crate::model::Manifest::bundled();
     let (spec, sha) = crate::model::resolve_spec(&model_bytes, &manifest, &facts).map_err(lib_err)?;
     let depth_model = crate::model::DepthModel::load(&model_bytes, spec, sha, face_size).map_err(lib_err)?;
@@ -428,28 +287,7 @@ pub async fn refine_faces_with(
         return Err(sink.stop_error(cancelled()));
     }
     let rgb = panorama_from_js(&image, opts.max_pixels)?;
-    let as_option = |e: JsError| coded("BAD_OPTION", String::from(js_sys::Error::from(JsValue::from(e)).message()));
-    let (size, depth) = faces_from_js("refineFacesWith depth", &depth_faces, 1).map_err(as_option)?;
-    let z_depth_m: FaceSet<f32> =
-        std::array::from_fn(|c| Image { width: size, height: size, pixels: depth[c].clone() });
-    let normals_cam = match normal_faces {
-        None => None,
-        Some(n) => {
-            let (nsize, data) = faces_from_js("refineFacesWith normals", &n, 3).map_err(as_option)?;
-            if nsize != size {
-                return Err(coded(
-                    "BAD_OPTION",
-                    format!("normals are {nsize}×{nsize} per face but depth is {size}×{size}"),
-                ));
-            }
-            Some(std::array::from_fn(|c| Image {
-                width: size,
-                height: size,
-                pixels: data[c].chunks_exact(3).map(|v| glam::Vec3::new(v[0], v[1], v[2])).collect(),
-            }))
-        }
-    };
-    let preds = FacePredictions { z_depth_m, normals_cam };
+    let preds = predictions_from_js("refineFacesWith", &depth_faces, normal_faces.as_deref())?;
     let backend = open_backend(opts.method, opts.backend).await?;
     let r = match refine_with(&backend, &rgb, &preds, opts.method, &opts.params, &mut sink).await {
         Ok(r) => r,

@@ -3,20 +3,19 @@
 //! Nothing here panics on bad input, and nothing is sent over the network.
 
 use wasm_bindgen::prelude::*;
-use wasm_bindgen::JsCast;
 
 use crate::geometry::{faces_from_erp_colour, CubeFace, ErpFaceMap, ErpGrid, FaceSet, Image};
 use crate::io::{decode_panorama, rgb8_bytes};
-use crate::metrics::{evaluate_depth as evaluate, EvalOptions};
+use crate::js_options::{field_names, EvalOptionsJs};
+use crate::metrics::evaluate_depth as evaluate;
 use crate::optim::{refine, FacePredictions, Method, RefineParams};
 use crate::synth::RoomScene;
 
+mod errors;
 mod estimate;
 pub use estimate::{backend_info, estimate_depth, refine_faces_with};
 
-fn js_err(e: impl std::fmt::Display) -> JsError {
-    JsError::new(&e.to_string())
-}
+use errors::{bad_option, check_keys, internal, lib_err};
 
 #[wasm_bindgen(start)]
 fn start() {
@@ -51,30 +50,30 @@ impl CubeFaces {
 
     /// RGBA bytes (F·F·4) of face `index` (0..6: +x, −x, +y, −y, +z, −z).
     #[wasm_bindgen(js_name = faceRgba)]
-    pub fn face_rgba(&self, index: usize) -> Result<Vec<u8>, JsError> {
+    pub fn face_rgba(&self, index: usize) -> Result<Vec<u8>, JsValue> {
         self.rgba
             .get(index)
             .cloned()
-            .ok_or_else(|| JsError::new(&format!("face index {index} is out of range: faces are numbered 0 to 5")))
+            .ok_or_else(|| bad_option(format!("face index {index} is out of range: faces are numbered 0 to 5")))
     }
 }
 
 /// Splits an encoded panorama (PNG/JPEG bytes, width = 2 × height) into six faces.
 /// `faceSize` defaults to width / 4.
 #[wasm_bindgen(js_name = splitPanorama)]
-pub fn split_panorama(bytes: &[u8], face_size: Option<usize>) -> Result<CubeFaces, JsError> {
-    let erp = decode_panorama(bytes).map_err(js_err)?;
+pub fn split_panorama(bytes: &[u8], face_size: Option<usize>) -> Result<CubeFaces, JsValue> {
+    let erp = decode_panorama(bytes).map_err(lib_err)?;
     let size = face_size.unwrap_or(erp.width / 4);
-    let faces = faces_from_erp_colour(&erp, size).map_err(js_err)?;
+    let faces = faces_from_erp_colour(&erp, size).map_err(lib_err)?;
     Ok(CubeFaces { size, rgba: faces.iter().map(rgba_from_rgb).collect() })
 }
 
 /// Merges six face z-depth maps (each a `Float32Array` of F·F metres, METHOD.md face order) into
 /// an ERP radial depth map of the given width (height = width / 2), returned row-major.
 #[wasm_bindgen(js_name = mergeFaceDepths)]
-pub fn merge_face_depths(faces: Vec<js_sys::Float32Array>, width: usize) -> Result<Vec<f32>, JsError> {
+pub fn merge_face_depths(faces: Vec<js_sys::Float32Array>, width: usize) -> Result<Vec<f32>, JsValue> {
     if faces.len() != 6 {
-        return Err(JsError::new(&format!("mergeFaceDepths needs exactly 6 faces, got {}", faces.len())));
+        return Err(bad_option(format!("mergeFaceDepths needs exactly 6 faces, got {}", faces.len())));
     }
     let len = faces[0].length() as usize;
     let size = (len as f64).sqrt().round() as usize;
@@ -82,7 +81,7 @@ pub fn merge_face_depths(faces: Vec<js_sys::Float32Array>, width: usize) -> Resu
     for (c, f) in faces.iter().enumerate() {
         let data = f.to_vec();
         if data.len() != size * size {
-            return Err(JsError::new(&format!(
+            return Err(bad_option(format!(
                 "face {c} holds {} values, but every face must hold {}×{} = {} (the size of face 0)",
                 data.len(),
                 size,
@@ -92,11 +91,11 @@ pub fn merge_face_depths(faces: Vec<js_sys::Float32Array>, width: usize) -> Resu
         }
         set.push(Image { width: size, height: size, pixels: data });
     }
-    let set: FaceSet<f32> = set.try_into().map_err(|_| JsError::new("six faces expected"))?;
-    CubeFace::new(size).map_err(js_err)?;
-    let grid = ErpGrid::from_width(width).map_err(js_err)?;
-    let map = ErpFaceMap::new(grid, size).map_err(js_err)?;
-    Ok(map.radial_depth_from_faces(&set).map_err(js_err)?.pixels)
+    let set: FaceSet<f32> = set.try_into().map_err(|_| bad_option("six faces expected"))?;
+    CubeFace::new(size).map_err(lib_err)?;
+    let grid = ErpGrid::from_width(width).map_err(lib_err)?;
+    let map = ErpFaceMap::new(grid, size).map_err(lib_err)?;
+    Ok(map.radial_depth_from_faces(&set).map_err(lib_err)?.pixels)
 }
 
 /// A synthetic room with exact ground truth.
@@ -139,8 +138,8 @@ impl SynthRoom {
 
 /// Renders the synthetic room `seed` at `width` × `width / 2`.
 #[wasm_bindgen(js_name = synthRoom)]
-pub fn synth_room(seed: u32, width: usize) -> Result<SynthRoom, JsError> {
-    let grid = ErpGrid::from_width(width).map_err(js_err)?;
+pub fn synth_room(seed: u32, width: usize) -> Result<SynthRoom, JsValue> {
+    let grid = ErpGrid::from_width(width).map_err(lib_err)?;
     let r = RoomScene::random(seed as u64).render_erp(grid);
     Ok(SynthRoom {
         width: grid.width(),
@@ -151,67 +150,39 @@ pub fn synth_room(seed: u32, width: usize) -> Result<SynthRoom, JsError> {
     })
 }
 
-#[derive(serde::Deserialize, Default)]
-#[serde(rename_all = "camelCase", default)]
-struct JsEvalOptions {
-    max_depth_m: Option<f32>,
-    crop_fraction: Option<f32>,
-    median_align: Option<bool>,
-}
-
 /// Evaluates predicted against ground-truth radial depth (metres, row-major ERP of `width`).
 /// `options` (optional): `{ maxDepthM, cropFraction, medianAlign }`. Returns the metrics object
 /// with the same fields as `rpg360 eval`.
 #[wasm_bindgen(js_name = evaluateDepth)]
-pub fn evaluate_depth(pred: Vec<f32>, gt: Vec<f32>, width: usize, options: JsValue) -> Result<JsValue, JsError> {
-    let o: JsEvalOptions = if options.is_undefined() || options.is_null() {
-        JsEvalOptions::default()
+pub fn evaluate_depth(pred: Vec<f32>, gt: Vec<f32>, width: usize, options: JsValue) -> Result<JsValue, JsValue> {
+    let opts = if options.is_undefined() || options.is_null() {
+        EvalOptionsJs::default()
     } else {
-        // serde-wasm-bindgen reads only the known fields; name misspelt ones instead of ignoring them.
-        const KNOWN: [&str; 3] = ["maxDepthM", "cropFraction", "medianAlign"];
-        if let Some(obj) = options.dyn_ref::<js_sys::Object>() {
-            for key in js_sys::Object::keys(obj).iter().filter_map(|k| k.as_string()) {
-                if !KNOWN.contains(&key.as_str()) {
-                    return Err(JsError::new(&format!(
-                        "bad evaluateDepth options: unknown option '{key}' (known: {})",
-                        KNOWN.join(", ")
-                    )));
-                }
-            }
-        }
-        serde_wasm_bindgen::from_value(options).map_err(|e| JsError::new(&format!("bad evaluateDepth options: {e}")))?
-    };
-    let d = EvalOptions::default();
-    let opts = EvalOptions {
-        max_depth_m: o.max_depth_m.unwrap_or(d.max_depth_m),
-        crop_fraction: o.crop_fraction.unwrap_or(d.crop_fraction),
-        median_align: o.median_align.unwrap_or(d.median_align),
-        ..d
-    };
+        check_keys(&options, "evaluateDepth options", field_names::<EvalOptionsJs>())?;
+        serde_wasm_bindgen::from_value(options).map_err(|e| bad_option(format!("evaluateDepth options: {e}")))?
+    }
+    .apply();
     let height = width / 2;
-    let pred = Image::from_vec("pred", width, height, pred).map_err(js_err)?;
-    let gt = Image::from_vec("gt", width, height, gt).map_err(js_err)?;
-    let m = evaluate(&pred, &gt, &opts).map_err(js_err)?;
-    serde_wasm_bindgen::to_value(&m).map_err(js_err)
+    let pred = Image::from_vec("pred", width, height, pred).map_err(lib_err)?;
+    let gt = Image::from_vec("gt", width, height, gt).map_err(lib_err)?;
+    let m = evaluate(&pred, &gt, &opts).map_err(lib_err)?;
+    serde_wasm_bindgen::to_value(&m).map_err(internal)
 }
 
 pub(crate) fn faces_from_js(
     what: &str,
     faces: &[js_sys::Float32Array],
     per_pixel: usize,
-) -> Result<(usize, Vec<Vec<f32>>), JsError> {
+) -> Result<(usize, Vec<Vec<f32>>), JsValue> {
     if faces.len() != 6 {
-        return Err(JsError::new(&format!(
-            "{what} needs exactly 6 faces (+x, −x, +y, −y, +z, −z), got {}",
-            faces.len()
-        )));
+        return Err(bad_option(format!("{what} needs exactly 6 faces (+x, −x, +y, −y, +z, −z), got {}", faces.len())));
     }
     let size = ((faces[0].length() as usize / per_pixel) as f64).sqrt().round() as usize;
     let mut out = Vec::with_capacity(6);
     for (c, f) in faces.iter().enumerate() {
         let data = f.to_vec();
         if data.len() != size * size * per_pixel {
-            return Err(JsError::new(&format!(
+            return Err(bad_option(format!(
                 "{what}: face {c} holds {} values, but every face must hold {size}×{size}×{per_pixel} = {} (the size of face 0)",
                 data.len(),
                 size * size * per_pixel
@@ -220,6 +191,39 @@ pub(crate) fn faces_from_js(
         out.push(data);
     }
     Ok((size, out))
+}
+
+/// Six depth faces (F·F metres each) and optional six normal faces (F·F·3, face camera frame),
+/// as `refineFaces` and `refineFacesWith` take them.
+pub(crate) fn predictions_from_js(
+    what: &str,
+    depth_faces: &[js_sys::Float32Array],
+    normal_faces: Option<&[js_sys::Float32Array]>,
+) -> Result<FacePredictions, JsValue> {
+    let (size, depth) = faces_from_js(&format!("{what} depth"), depth_faces, 1)?;
+    let z_depth_m: FaceSet<f32> = depth
+        .try_into()
+        .map_err(|_| bad_option(format!("{what}: six depth faces expected")))
+        .map(|d: [Vec<f32>; 6]| d.map(|pixels| Image { width: size, height: size, pixels }))?;
+    let normals_cam = match normal_faces {
+        None => None,
+        Some(n) => {
+            let (nsize, data) = faces_from_js(&format!("{what} normals"), n, 3)?;
+            if nsize != size {
+                return Err(bad_option(format!(
+                    "{what}: normals are {nsize}×{nsize} per face but depth is {size}×{size}"
+                )));
+            }
+            let faces: [Vec<f32>; 6] =
+                data.try_into().map_err(|_| bad_option(format!("{what}: six normal faces expected")))?;
+            Some(faces.map(|f| Image {
+                width: size,
+                height: size,
+                pixels: f.chunks_exact(3).map(|v| glam::Vec3::new(v[0], v[1], v[2])).collect(),
+            }))
+        }
+    };
+    Ok(FacePredictions { z_depth_m, normals_cam })
 }
 
 /// The result of the pipeline (`estimateDepth`, `refineFacesWith`, `runPanorama`, `refineFaces`).
@@ -326,40 +330,40 @@ impl RefineOutput {
     }
     /// The solver's levels: `[{ level, width, iterations, seconds, loss: [[iteration, total,
     /// planar, depth, normal], …] }]` (empty unless the method is rpg360).
-    pub fn levels(&self) -> Result<JsValue, JsError> {
-        serde_wasm_bindgen::to_value(&self.levels).map_err(js_err)
+    pub fn levels(&self) -> Result<JsValue, JsValue> {
+        serde_wasm_bindgen::to_value(&self.levels).map_err(internal)
     }
     /// The point cloud as binary PLY (right-handed y-up, metres, with colour and normals).
     #[wasm_bindgen(js_name = pointsPly)]
-    pub fn points_ply(&self) -> Result<Vec<u8>, JsError> {
-        crate::export::point_cloud_ply(&self.depth_image, &self.rgb, Some(&self.normals_image)).map_err(js_err)
+    pub fn points_ply(&self) -> Result<Vec<u8>, JsValue> {
+        crate::export::point_cloud_ply(&self.depth_image, &self.rgb, Some(&self.normals_image)).map_err(lib_err)
     }
     /// The depth-displaced textured sphere as GLB (right-handed y-up).
     #[wasm_bindgen(js_name = sceneGlb)]
-    pub fn scene_glb(&self) -> Result<Vec<u8>, JsError> {
-        let png = crate::io::encode_png_rgb(&self.rgb).map_err(js_err)?;
-        crate::export::scene_glb(&self.depth_image, &png, &Default::default()).map_err(js_err)
+    pub fn scene_glb(&self) -> Result<Vec<u8>, JsValue> {
+        let png = crate::io::encode_png_rgb(&self.rgb).map_err(lib_err)?;
+        crate::export::scene_glb(&self.depth_image, &png, &Default::default()).map_err(lib_err)
     }
     /// Depth as a uint16 PNG in millimetres.
     #[wasm_bindgen(js_name = depthPng16)]
-    pub fn depth_png16(&self) -> Result<Vec<u8>, JsError> {
-        crate::io::encode_depth_png16_mm(&self.depth_image).map_err(js_err)
+    pub fn depth_png16(&self) -> Result<Vec<u8>, JsValue> {
+        crate::io::encode_depth_png16_mm(&self.depth_image).map_err(lib_err)
     }
     /// Depth as a float32 OpenEXR (metres).
     #[wasm_bindgen(js_name = depthExr)]
-    pub fn depth_exr(&self) -> Result<Vec<u8>, JsError> {
-        crate::export::depth_exr(&self.depth_image).map_err(js_err)
+    pub fn depth_exr(&self) -> Result<Vec<u8>, JsValue> {
+        crate::export::depth_exr(&self.depth_image).map_err(lib_err)
     }
     /// Normals as an 8-bit RGB PNG ((n + 1) / 2).
     #[wasm_bindgen(js_name = normalsPng)]
-    pub fn normals_png(&self) -> Result<Vec<u8>, JsError> {
-        crate::export::normals_png(&self.normals_image).map_err(js_err)
+    pub fn normals_png(&self) -> Result<Vec<u8>, JsValue> {
+        crate::export::normals_png(&self.normals_image).map_err(lib_err)
     }
 }
 
 fn output_of(r: crate::optim::RefineResult, rgb: Image<[f32; 3]>, timings: Vec<(&'static str, f64)>) -> RefineOutput {
     RefineOutput {
-        method: format!("{:?}", r.method).to_lowercase(),
+        method: r.method.to_string(),
         confidence: r.confidence.pixels,
         scales_aligned: r.scales_aligned,
         scales_final: r.scales_final,
@@ -376,15 +380,15 @@ fn output_of(r: crate::optim::RefineResult, rgb: Image<[f32; 3]>, timings: Vec<(
     }
 }
 
-pub(crate) fn facts_from_js(facts: &JsValue) -> Result<crate::model::ModelFacts, JsError> {
+pub(crate) fn facts_from_js(facts: &JsValue) -> Result<crate::model::ModelFacts, JsValue> {
     use crate::model::{ModelFacts, OutputMeaning};
     let mut out = ModelFacts::default();
     if facts.is_undefined() || facts.is_null() {
         return Ok(out);
     }
-    let bad = |k: &str, why: &str| JsError::new(&format!("facts.{k}: {why}"));
+    let bad = |k: &str, why: &str| bad_option(format!("facts.{k}: {why}"));
     let get = |k: &str| js_sys::Reflect::get(facts, &k.into()).ok().filter(|v| !v.is_undefined() && !v.is_null());
-    let nums = |k: &str, n: usize| -> Result<Option<Vec<f64>>, JsError> {
+    let nums = |k: &str, n: usize| -> Result<Option<Vec<f64>>, JsValue> {
         match get(k) {
             None => Ok(None),
             Some(v) => {
@@ -397,14 +401,7 @@ pub(crate) fn facts_from_js(facts: &JsValue) -> Result<crate::model::ModelFacts,
             }
         }
     };
-    const KNOWN: [&str; 6] = ["inputMultiple", "inputSize", "inputScale", "inputMean", "inputStd", "outputMeaning"];
-    if let Some(obj) = facts.dyn_ref::<js_sys::Object>() {
-        for key in js_sys::Object::keys(obj).iter().filter_map(|k| k.as_string()) {
-            if !KNOWN.contains(&key.as_str()) {
-                return Err(bad(&key, &format!("unknown fact (known: {})", KNOWN.join(", "))));
-            }
-        }
-    }
+    check_keys(facts, "facts", &crate::js_options::FACT_KEYS)?;
     out.multiple_of = get("inputMultiple").and_then(|v| v.as_f64()).map(|v| v as usize);
     out.fixed_size = nums("inputSize", 2)?.map(|v| [v[0] as usize, v[1] as usize]);
     let scale = get("inputScale").and_then(|v| v.as_f64());
@@ -437,16 +434,16 @@ pub fn run_panorama(
     method: &str,
     face_size: Option<usize>,
     facts: JsValue,
-) -> Result<RefineOutput, JsError> {
-    let method: Method = method.parse().map_err(|e: String| JsError::new(&e))?;
-    let rgb = decode_panorama(panorama).map_err(js_err)?;
+) -> Result<RefineOutput, JsValue> {
+    let method: Method = method.parse().map_err(bad_option)?;
+    let rgb = decode_panorama(panorama).map_err(lib_err)?;
     let face_size = face_size.unwrap_or(rgb.width / 4);
     let manifest = crate::model::Manifest::bundled();
     let facts = facts_from_js(&facts)?;
-    let (spec, sha) = crate::model::resolve_spec(model, &manifest, &facts).map_err(js_err)?;
-    let model = crate::model::DepthModel::load(model, spec, sha, face_size).map_err(js_err)?;
+    let (spec, sha) = crate::model::resolve_spec(model, &manifest, &facts).map_err(lib_err)?;
+    let model = crate::model::DepthModel::load(model, spec, sha, face_size).map_err(lib_err)?;
     let out = crate::pipeline::run_pipeline(&rgb, &model, face_size, method, &RefineParams::default(), &mut |_| {})
-        .map_err(js_err)?;
+        .map_err(lib_err)?;
     Ok(output_of(out.refined, rgb, Vec::new()))
 }
 
@@ -459,29 +456,10 @@ pub fn refine_faces(
     depth_faces: Vec<js_sys::Float32Array>,
     normal_faces: Option<Vec<js_sys::Float32Array>>,
     method: &str,
-) -> Result<RefineOutput, JsError> {
-    let method: Method = method.parse().map_err(|e: String| JsError::new(&e))?;
-    let rgb = decode_panorama(panorama).map_err(js_err)?;
-    let (size, depth) = faces_from_js("refineFaces depth", &depth_faces, 1)?;
-    let z_depth_m: FaceSet<f32> =
-        std::array::from_fn(|c| Image { width: size, height: size, pixels: depth[c].clone() });
-    let normals_cam = match normal_faces {
-        None => None,
-        Some(n) => {
-            let (nsize, data) = faces_from_js("refineFaces normals", &n, 3)?;
-            if nsize != size {
-                return Err(JsError::new(&format!(
-                    "refineFaces: normals are {nsize}×{nsize} per face but depth is {size}×{size}"
-                )));
-            }
-            Some(std::array::from_fn(|c| Image {
-                width: size,
-                height: size,
-                pixels: data[c].chunks_exact(3).map(|v| glam::Vec3::new(v[0], v[1], v[2])).collect(),
-            }))
-        }
-    };
-    let preds = FacePredictions { z_depth_m, normals_cam };
-    let r = refine(&rgb, &preds, method, &RefineParams::default(), &mut |_| {}).map_err(js_err)?;
+) -> Result<RefineOutput, JsValue> {
+    let method: Method = method.parse().map_err(bad_option)?;
+    let rgb = decode_panorama(panorama).map_err(lib_err)?;
+    let preds = predictions_from_js("refineFaces", &depth_faces, normal_faces.as_deref())?;
+    let r = refine(&rgb, &preds, method, &RefineParams::default(), &mut |_| {}).map_err(lib_err)?;
     Ok(output_of(r, rgb, Vec::new()))
 }

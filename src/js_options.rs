@@ -1,0 +1,180 @@
+//! The options of the JS API as serde types (camelCase, as JS spells them), with their defaults:
+//! one definition that the wasm bindings parse and that native tests compare with the npm
+//! package's `index.d.ts`. Pure serde, no wasm: the keys a type accepts come from serde itself
+//! ([`field_names`]), so a key list can never drift from the struct.
+
+use serde::de::{self, Deserialize, Deserializer, Visitor};
+use serde::Deserialize as DeriveDeserialize;
+
+use crate::backend::BackendChoice;
+use crate::metrics::EvalOptions;
+use crate::optim::{Method, RefineParams};
+
+/// The method when `options.method` is not given (and the CLI's `--method` default).
+pub const DEFAULT_METHOD: Method = Method::Rpg360;
+/// The backend when `options.backend` is not given (and the CLI's `--backend` default).
+pub const DEFAULT_BACKEND: BackendChoice = BackendChoice::Auto;
+/// Pixels above which a panorama is refused with TOO_LARGE, unless `options.maxPixels` says more.
+pub const DEFAULT_MAX_PIXELS: usize = 4096 * 2048;
+
+/// Solver parameters as JS spells them (`options.params`); unset ones keep METHOD.md's defaults.
+#[derive(DeriveDeserialize, Default, Debug)]
+#[serde(rename_all = "camelCase", deny_unknown_fields)]
+pub struct ParamsJs {
+    iterations: Option<[usize; 3]>,
+    learning_rates: Option<[f32; 3]>,
+    min_depth_m: Option<f32>,
+    max_depth_m: Option<f32>,
+    window: Option<usize>,
+    neighbours: Option<usize>,
+    sigma_texture: Option<f32>,
+    sigma_spatial: Option<f32>,
+    sigma_geometry: Option<f32>,
+    alpha: Option<f32>,
+    w_planar: Option<f32>,
+    w_depth: Option<f32>,
+    w_normal: Option<f32>,
+    depth_lr_m: Option<f32>,
+    normal_lr: Option<f32>,
+    scale_lr: Option<f32>,
+    camera_height_m: Option<f32>,
+}
+
+impl ParamsJs {
+    /// The parameters with the given ones replaced.
+    pub fn apply(self) -> RefineParams {
+        let d = RefineParams::default();
+        RefineParams {
+            iterations: self.iterations.unwrap_or(d.iterations),
+            learning_rates: self.learning_rates.unwrap_or(d.learning_rates),
+            min_depth_m: self.min_depth_m.unwrap_or(d.min_depth_m),
+            max_depth_m: self.max_depth_m.unwrap_or(d.max_depth_m),
+            window: self.window.unwrap_or(d.window),
+            neighbours: self.neighbours.unwrap_or(d.neighbours),
+            sigma_texture: self.sigma_texture.unwrap_or(d.sigma_texture),
+            sigma_spatial: self.sigma_spatial.unwrap_or(d.sigma_spatial),
+            sigma_geometry: self.sigma_geometry.unwrap_or(d.sigma_geometry),
+            alpha: self.alpha.unwrap_or(d.alpha),
+            w_planar: self.w_planar.unwrap_or(d.w_planar),
+            w_depth: self.w_depth.unwrap_or(d.w_depth),
+            w_normal: self.w_normal.unwrap_or(d.w_normal),
+            depth_lr_m: self.depth_lr_m.unwrap_or(d.depth_lr_m),
+            normal_lr: self.normal_lr.unwrap_or(d.normal_lr),
+            scale_lr: self.scale_lr.unwrap_or(d.scale_lr),
+            camera_height_m: self.camera_height_m.or(d.camera_height_m),
+            ..d
+        }
+    }
+}
+
+/// The options of `estimateDepth` and `refineFacesWith` that the wasm module reads (the npm
+/// wrapper adds its own: `onProgress`, `signal`, `url`, `fetch`, …).
+#[derive(DeriveDeserialize, Default, Debug)]
+#[serde(rename_all = "camelCase", deny_unknown_fields)]
+pub struct OptionsJs {
+    /// "naive", "seam" or "rpg360".
+    pub method: Option<String>,
+    /// Cube face size in pixels.
+    pub face_size: Option<usize>,
+    /// "auto", "webgpu" or "cpu".
+    pub backend: Option<String>,
+    /// Facts of a model the manifest does not know (read by the bindings as a JS object).
+    pub facts: Option<de::IgnoredAny>,
+    /// Solver parameters.
+    pub params: Option<ParamsJs>,
+    /// Refuse panoramas with more pixels.
+    pub max_pixels: Option<usize>,
+}
+
+/// The options of `evaluateDepth`.
+#[derive(DeriveDeserialize, Default, Debug)]
+#[serde(rename_all = "camelCase", deny_unknown_fields)]
+pub struct EvalOptionsJs {
+    max_depth_m: Option<f32>,
+    crop_fraction: Option<f32>,
+    median_align: Option<bool>,
+}
+
+impl EvalOptionsJs {
+    /// The evaluation options with the given ones replaced.
+    pub fn apply(self) -> EvalOptions {
+        let d = EvalOptions::default();
+        EvalOptions {
+            max_depth_m: self.max_depth_m.unwrap_or(d.max_depth_m),
+            crop_fraction: self.crop_fraction.unwrap_or(d.crop_fraction),
+            median_align: self.median_align.unwrap_or(d.median_align),
+            ..d
+        }
+    }
+}
+
+/// The keys of the model facts (`options.facts`), parsed by hand because their values are
+/// checked one by one.
+pub const FACT_KEYS: [&str; 6] = ["inputMultiple", "inputSize", "inputScale", "inputMean", "inputStd", "outputMeaning"];
+
+/// The field names (as serde spells them, renames applied) of a struct that derives
+/// `Deserialize`: serde hands them to `deserialize_struct`, which this deserializer records.
+pub fn field_names<'de, T: Deserialize<'de>>() -> &'static [&'static str] {
+    struct Probe<'a>(&'a mut &'static [&'static str]);
+    #[derive(Debug)]
+    struct Stop;
+    impl std::fmt::Display for Stop {
+        fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+            f.write_str("field probe")
+        }
+    }
+    impl std::error::Error for Stop {}
+    impl de::Error for Stop {
+        fn custom<M: std::fmt::Display>(_: M) -> Self {
+            Stop
+        }
+    }
+    impl<'de> Deserializer<'de> for Probe<'_> {
+        type Error = Stop;
+        fn deserialize_any<V: Visitor<'de>>(self, _: V) -> Result<V::Value, Stop> {
+            Err(Stop)
+        }
+        fn deserialize_struct<V: Visitor<'de>>(
+            self,
+            _: &'static str,
+            fields: &'static [&'static str],
+            _: V,
+        ) -> Result<V::Value, Stop> {
+            *self.0 = fields;
+            Err(Stop)
+        }
+        serde::forward_to_deserialize_any! {
+            bool i8 i16 i32 i64 i128 u8 u16 u32 u64 u128 f32 f64 char str string bytes byte_buf option unit
+            unit_struct newtype_struct seq tuple tuple_struct map enum identifier ignored_any
+        }
+    }
+    let mut fields: &'static [&'static str] = &[];
+    let _ = T::deserialize(Probe(&mut fields));
+    fields
+}
+
+/// The first key that `known` does not list, with the message that names it.
+pub fn unknown_key<'k>(what: &str, keys: impl IntoIterator<Item = &'k str>, known: &[&str]) -> Option<String> {
+    keys.into_iter()
+        .find(|k| !known.contains(k))
+        .map(|k| format!("{what}.{k} is not an option (known: {})", known.join(", ")))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn field_names_come_from_serde() {
+        assert_eq!(field_names::<OptionsJs>(), ["method", "faceSize", "backend", "facts", "params", "maxPixels"]);
+        assert_eq!(field_names::<EvalOptionsJs>(), ["maxDepthM", "cropFraction", "medianAlign"]);
+        let params = field_names::<ParamsJs>();
+        assert_eq!(params.len(), 17);
+        assert!(params.contains(&"cameraHeightM") && params.contains(&"learningRates"));
+        assert_eq!(
+            unknown_key("options", ["method", "methd"], field_names::<OptionsJs>()).as_deref().map(|m| &m[..15]),
+            Some("options.methd i")
+        );
+        assert_eq!(unknown_key("options", ["method"], field_names::<OptionsJs>()), None);
+    }
+}
