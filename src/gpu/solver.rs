@@ -10,9 +10,9 @@
 //! (f64 on the CPU): the two agree to rounding, and the parity tests state the tolerance.
 
 use crate::optim::graph::Graph;
-use crate::optim::loss::LossParts;
+use crate::optim::loss::{partial, LossParts};
 use crate::optim::prepare::{Level, Problem};
-use crate::optim::solver::{drive, Backend, FinalVars, LevelKernels, LevelPlan, SolveOutput, Solver};
+use crate::optim::solver::{drive, Backend, FinalVars, GradientParts, LevelKernels, LevelPlan, SolveOutput, Solver};
 use crate::optim::{RefineParams, SolveError};
 use crate::progress::ProgressSink;
 use glam::Vec3;
@@ -181,6 +181,11 @@ impl GpuSolver {
         }))
     }
 
+    /// The per-level kernels for `problem`, as the driver runs them.
+    pub fn kernels<'a>(&'a self, problem: &Problem, scales: &[f32; 6], params: &'a RefineParams) -> GpuKernels<'a> {
+        GpuKernels::new(self, problem, scales, params)
+    }
+
     /// Solves on the GPU, keeping apart failures of the problem and failures of the GPU (which a
     /// caller can answer by running the CPU solver instead).
     pub async fn try_solve<P: ProgressSink + ?Sized>(
@@ -192,15 +197,16 @@ impl GpuSolver {
     ) -> Result<SolveOutput, SolveFailure> {
         params.validate()?;
         self.check_fits(problem, params)?;
-        let mut kernels = GpuKernels::new(self, problem, &initial_scales, params);
+        let mut kernels = self.kernels(problem, &initial_scales, params);
         let mut out = drive(&mut kernels, problem, initial_scales, params, progress).await?;
         out.backend_reason = format!("WebGPU solver on {}", self.ctx.adapter);
         Ok(out)
     }
 }
 
-/// The buffers of one solve that every level shares (sized for the finest level).
-struct GpuKernels<'a> {
+/// The GPU's per-level kernels for the driver, with the buffers of one solve that every level
+/// shares (sized for the finest level). Public for the kernel-parity tests.
+pub struct GpuKernels<'a> {
     gpu: &'a GpuSolver,
     params: &'a RefineParams,
     state: wgpu::Buffer,
@@ -212,7 +218,7 @@ struct GpuKernels<'a> {
 }
 
 /// One level on the GPU: its variables and what its iterations bind.
-struct GpuLevel {
+pub struct GpuLevel {
     vars: wgpu::Buffer,
     loss_log: wgpu::Buffer,
     /// Geometry, plane terms, gather, Adam, finish.
@@ -471,18 +477,12 @@ impl LevelKernels for GpuKernels<'_> {
         }
     }
 
-    async fn finish(&mut self, lvl: GpuLevel, level: &Level) -> Result<FinalVars, SolveFailure> {
+    async fn read(&mut self, lvl: &GpuLevel, level: &Level) -> Result<FinalVars, SolveFailure> {
         let n = level.len() as u64;
         let state_bytes = (state::LEN * 4) as u64;
-        let staging = self.gpu.zeroed("result staging", n * 16 + state_bytes, READBACK);
-        let mut enc = self.gpu.ctx.device.create_command_encoder(&Default::default());
-        enc.copy_buffer_to_buffer(&lvl.vars, 0, &staging, 0, n * 16);
-        enc.copy_buffer_to_buffer(&self.state, 0, &staging, n * 16, state_bytes);
-        self.gpu.ctx.queue.submit([enc.finish()]);
-        let raw = self.gpu.ctx.read_back(&staging, n * 16 + state_bytes).await?;
-        let (vars_raw, state_raw) = raw.split_at((n * 16) as usize);
-        let vars: &[[f32; 4]] = bytemuck::cast_slice(vars_raw);
-        let st: &[f32] = bytemuck::cast_slice(state_raw);
+        let raw = self.read_buffers(&[(&lvl.vars, n * 16), (&self.state, state_bytes)]).await?;
+        let vars: &[[f32; 4]] = bytemuck::cast_slice(&raw[0]);
+        let st: &[f32] = bytemuck::cast_slice(&raw[1]);
         let depth_m: Vec<f32> = vars.iter().map(|v| v[3]).collect();
         let normals = vars.iter().map(|v| Vec3::new(v[0], v[1], v[2])).collect();
         let scales: [f32; 6] = std::array::from_fn(|c| st[state::SCALE + c]);
@@ -491,9 +491,73 @@ impl LevelKernels for GpuKernels<'_> {
         }
         Ok(FinalVars { depth_m, normals, scales })
     }
+
+    async fn gradient(
+        &mut self,
+        lvl: &GpuLevel,
+        level: &Level,
+        _graph: &Graph,
+    ) -> Result<(LossParts, GradientParts), SolveFailure> {
+        let mut enc = self.gpu.ctx.device.create_command_encoder(&Default::default());
+        {
+            let mut pass = enc.begin_compute_pass(&Default::default());
+            for (kernel, bind_group) in &lvl.iteration[..3] {
+                pass.set_pipeline(self.gpu.pipeline(*kernel));
+                pass.set_bind_group(0, bind_group, &[]);
+                pass.dispatch_workgroups(lvl.groups, 1, 1);
+            }
+        }
+        self.gpu.ctx.queue.submit([enc.finish()]);
+        let n = level.len() as u64;
+        let partial_bytes = lvl.groups as u64 * PARTIALS as u64 * 4;
+        let raw = self.read_buffers(&[(&self.grads, n * 16), (&self.partials, partial_bytes)]).await?;
+        let grads: &[[f32; 4]] = bytemuck::cast_slice(&raw[0]);
+        let partials: &[f32] = bytemuck::cast_slice(&raw[1]);
+        let mut sums = [0f64; PARTIALS];
+        for group in partials.chunks_exact(PARTIALS) {
+            for (s, p) in sums.iter_mut().zip(group) {
+                *s += *p as f64;
+            }
+        }
+        let data_scale = 1.0 / level.confidence_sum as f64;
+        let p = self.params;
+        let planar = sums[partial::PLANAR] / n as f64;
+        let (depth, normal) = (sums[partial::DEPTH] * data_scale, sums[partial::NORMAL] * data_scale);
+        let total = p.w_planar as f64 * planar + p.w_depth as f64 * depth + p.w_normal as f64 * normal;
+        let gradient = GradientParts {
+            depth: grads.iter().map(|g| g[3]).collect(),
+            normal: grads.iter().map(|g| Vec3::new(g[0], g[1], g[2])).collect(),
+            scale: std::array::from_fn(|c| sums[partial::SCALE + c] * data_scale),
+        };
+        Ok((LossParts { total, planar, depth, normal }, gradient))
+    }
+}
+
+impl GpuKernels<'_> {
+    /// Readback: copies the buffers' first bytes to one staging buffer and maps it.
+    async fn read_buffers(&self, buffers: &[(&wgpu::Buffer, u64)]) -> Result<Vec<Vec<u8>>, GpuError> {
+        let total: u64 = buffers.iter().map(|(_, b)| b).sum();
+        let staging = self.gpu.zeroed("readback staging", total, READBACK);
+        let mut enc = self.gpu.ctx.device.create_command_encoder(&Default::default());
+        let mut offset = 0;
+        for (buffer, bytes) in buffers {
+            enc.copy_buffer_to_buffer(buffer, 0, &staging, offset, *bytes);
+            offset += bytes;
+        }
+        self.gpu.ctx.queue.submit([enc.finish()]);
+        let raw = self.gpu.ctx.read_back(&staging, total).await?;
+        let mut out = Vec::with_capacity(buffers.len());
+        let mut at = 0usize;
+        for (_, bytes) in buffers {
+            out.push(raw[at..at + *bytes as usize].to_vec());
+            at += *bytes as usize;
+        }
+        Ok(out)
+    }
 }
 
 /// Why a GPU solve stopped: the problem itself (the CPU would fail too), or the GPU.
+#[derive(Debug)]
 pub enum SolveFailure {
     /// Bad parameters, divergence, cancellation.
     Problem(SolveError),

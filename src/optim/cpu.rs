@@ -9,7 +9,9 @@ use crate::progress::{run_ready, ProgressSink, Stage};
 use super::graph::Graph;
 use super::loss::{loss_and_gradient, Gradient, LossParts};
 use super::prepare::{Level, Problem};
-use super::solver::{drive, log_geomean, Backend, FinalVars, LevelKernels, LevelPlan, SolveOutput, Solver};
+use super::solver::{
+    drive, log_geomean, Backend, FinalVars, GradientParts, LevelKernels, LevelPlan, SolveOutput, Solver,
+};
 use super::{RefineParams, SolveError};
 
 /// The CPU reference solver (multi-threaded natively, single-threaded in wasm).
@@ -109,8 +111,8 @@ pub struct CpuVars {
     adam_s: Adam,
 }
 
-/// The CPU's per-level kernels for [`drive`].
-struct CpuKernels<'a> {
+/// The CPU's per-level kernels for [`drive`] (public for the kernel-parity tests).
+pub struct CpuKernels<'a> {
     params: &'a RefineParams,
 }
 
@@ -190,12 +192,28 @@ impl LevelKernels for CpuKernels<'_> {
         Ok(())
     }
 
-    async fn finish(&mut self, v: CpuVars, _level: &Level) -> Result<FinalVars, SolveError> {
-        Ok(FinalVars { depth_m: v.depth, normals: v.normal, scales: v.scales })
+    async fn read(&mut self, v: &CpuVars, _level: &Level) -> Result<FinalVars, SolveError> {
+        Ok(FinalVars { depth_m: v.depth.clone(), normals: v.normal.clone(), scales: v.scales })
+    }
+
+    async fn gradient(
+        &mut self,
+        v: &CpuVars,
+        level: &Level,
+        graph: &Graph,
+    ) -> Result<(LossParts, GradientParts), SolveError> {
+        let mut grad = Gradient::zeros(level.len());
+        let parts = loss_and_gradient(level, graph, &v.depth, &v.normal, &v.scales, self.params, &mut grad);
+        Ok((parts, GradientParts { depth: grad.depth, normal: grad.normal, scale: grad.scale }))
     }
 }
 
 impl CpuSolver {
+    /// The per-level kernels, as [`drive`] runs them.
+    pub fn kernels(params: &RefineParams) -> CpuKernels<'_> {
+        CpuKernels { params }
+    }
+
     /// [`Solver::solve`] with a closure sink, on this thread (it never waits).
     pub fn solve_sync(
         &self,

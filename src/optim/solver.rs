@@ -188,8 +188,28 @@ pub trait LevelKernels {
     /// Called after each level (the GPU's device-loss test hook).
     fn end_level(&mut self, _plan: &LevelPlan) {}
 
-    /// Reads the finest level's variables: depth (metres), normals (unnormalised), λ.
-    fn finish(&mut self, vars: Self::Vars, level: &Level) -> impl Future<Output = Result<FinalVars, Self::Error>>;
+    /// Reads a level's variables: depth (metres), normals (unnormalised), λ.
+    fn read(&mut self, vars: &Self::Vars, level: &Level) -> impl Future<Output = Result<FinalVars, Self::Error>>;
+
+    /// The loss and its gradient at the current variables, without a step (what one iteration
+    /// computes before Adam; the kernel-parity tests compare the backends on it).
+    fn gradient(
+        &mut self,
+        vars: &Self::Vars,
+        level: &Level,
+        graph: &Graph,
+    ) -> impl Future<Output = Result<(LossParts, GradientParts), Self::Error>>;
+}
+
+/// ∂L/∂D, ∂L/∂n and ∂L/∂λ at one point, as a backend reads them back.
+#[derive(Clone, Debug)]
+pub struct GradientParts {
+    /// ∂L/∂D per pixel.
+    pub depth: Vec<f32>,
+    /// ∂L/∂n per pixel (n unnormalised).
+    pub normal: Vec<Vec3>,
+    /// ∂L/∂λ_c.
+    pub scale: [f64; 6],
 }
 
 /// Mean ln λ.
@@ -254,7 +274,7 @@ pub async fn drive<K: LevelKernels, P: ProgressSink + ?Sized>(
         vars = Some((v, level));
     }
     let (v, finest) = vars.ok_or(SolveError::Internal("a problem without levels"))?;
-    let FinalVars { depth_m, normals, scales } = kernels.finish(v, finest).await?;
+    let FinalVars { depth_m, normals, scales } = kernels.read(&v, finest).await?;
     let normals = normals.iter().zip(&finest.dirs).map(|(n, s)| n.normalize_or(-*s)).collect();
     Ok(SolveOutput { depth_m, normals, scales, levels: logs, backend: K::BACKEND, backend_reason: String::new() })
 }
