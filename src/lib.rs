@@ -5,8 +5,16 @@
 //! optimisation (RPG360) removes the scale jumps between faces. See `shared/METHOD.md` for the
 //! method; the conventions every module uses are stated once in [`geometry`].
 //!
-//! Layout: a pure core ([`geometry`], [`metrics`], [`synth`]) with std + glam only; [`io`] for
-//! file formats over bytes; the CLI in `src/main.rs`; the wasm bindings in `web` (wasm32 only).
+//! Layout:
+//! - the pure core, std + glam (+ rayon natively): [`geometry`] (ERP, cube faces, resampling),
+//!   [`optim`] (the method: prepare, confidence, graph, alignment, loss, the solver driver and its
+//!   CPU kernels), [`metrics`], [`synth`] (synthetic rooms, simulated model errors);
+//! - formats over bytes: [`io`] (PNG/JPEG, depth PNG, .npy), [`export`] (PLY, GLB, EXR);
+//! - the contract with callers: [`error`] ([`Error`], [`ErrorCode`]), [`progress`] (stages, sink),
+//!   [`js_options`] (the JS API's options, keys and defaults);
+//! - backends: `gpu` (the wgpu kernels of the same driver, feature `gpu`), [`backend`] (which
+//!   solver runs and why), `model` and `pipeline` (tract inference, feature `onnx`);
+//! - bindings: `web` (wasm-bindgen, wasm32 only); the CLI is the binary (`src/main.rs`, `src/cli/`).
 
 // Index loops are the clearest form of the numeric kernels (and mirror the WGSL ones).
 #![allow(clippy::needless_range_loop, clippy::too_many_arguments)]
