@@ -5,7 +5,8 @@
 //! Run: `cargo bench --bench refine` (all: 8 rooms at 512×256 and 1024×512, faces with model
 //! normals and depth only, the default error model).
 //! Environment: RPG360_BENCH_WIDTHS=512,1024  RPG360_BENCH_ROOMS=8  (fewer for a quick look),
-//! RPG360_BENCH_FACES=normals,depth (faces with model normals, depth-only faces),
+//! RPG360_BENCH_FACES=normals,depth,relative,disparity (faces with model normals, depth-only
+//! faces, and affine-invariant relative-depth / disparity faces without normals),
 //! RPG360_BENCH_ERRORS=default,noisy,smooth,offset,correlated (`ModelErrors::preset`; `all`),
 //! RPG360_BENCH_ONE_THREAD=1 (one rayon thread).
 
@@ -15,8 +16,9 @@ mod native {
 
     use rpg360::geometry::{CubeFace, ErpGrid};
     use rpg360::metrics::{evaluate_depth, mean_metrics, DepthMetrics, EvalOptions};
+    use rpg360::optim::affine::{faces_to_metric, FaceKind};
     use rpg360::optim::{refine, FacePredictions, Method, RefineParams};
-    use rpg360::synth::{simulate_model, ModelErrors, RoomScene};
+    use rpg360::synth::{faces_of_kind, simulate_model, ModelErrors, RoomScene};
 
     fn env_list(name: &str, default: &[usize]) -> Vec<usize> {
         std::env::var(name)
@@ -78,14 +80,23 @@ mod native {
                 let errors = ModelErrors::preset(error_name)
                     .unwrap_or_else(|| panic!("unknown error model {error_name}: use {:?}", ModelErrors::PRESETS));
                 for faces_kind in &faces_kinds {
-                    let with_normals = match faces_kind.as_str() {
-                        "normals" => true,
-                        "depth" => false,
-                        other => panic!("unknown RPG360_BENCH_FACES entry {other}: use normals or depth"),
+                    let (with_normals, kind) = match faces_kind.as_str() {
+                        "normals" => (true, FaceKind::Metric),
+                        "depth" => (false, FaceKind::Metric),
+                        "relative" => (false, FaceKind::Relative),
+                        "disparity" => (false, FaceKind::Disparity),
+                        other => panic!(
+                            "unknown RPG360_BENCH_FACES entry {other}: use normals, depth, relative or disparity"
+                        ),
+                    };
+                    let faces_label = match kind {
+                        FaceKind::Metric if with_normals => "depth + model normals".to_string(),
+                        FaceKind::Metric => "depth only".to_string(),
+                        k => format!("{k} (y = s_c·x/median + t_c per face, s_c ∈ U[0.5, 2], t_c ∈ U[−0.5, 0.5], on top of the errors; no normals; camera height given) — naive/seam/rpg360 after the affine alignment"),
                     };
                     let _ = writeln!(md, "Errors `{error_name}` per face: scale U[{:.1}, {:.1}], ±{:.0} % warp, {:.0} % pixel noise, {:.0} % correlated noise, ±{:.0} % offset, {} px blur, {:.0}° normal noise; faces: {}. Metrics after median alignment, τ = 0.1 m. {} rayon threads.\n",
             errors.scale_range[0], errors.scale_range[1], errors.warp * 100.0, errors.pixel_noise * 100.0, errors.correlated_noise * 100.0, errors.offset_rel * 100.0, errors.blur_px, errors.normal_noise_deg,
-            if with_normals { "depth + model normals" } else { "depth only" }, rayon::current_num_threads());
+            faces_label, rayon::current_num_threads());
                     let grid = ErpGrid::from_width(w).expect("bench width");
                     let face = CubeFace::new(w / 4).expect("face size");
                     let mut per_method: Vec<Vec<DepthMetrics>> = vec![Vec::new(); 3];
@@ -97,10 +108,11 @@ mod native {
                         let scene = RoomScene::random(seed);
                         let gt = scene.render_erp(grid);
                         let sim = simulate_model(&scene.render_faces(face), &errors, seed);
-                        let preds = FacePredictions {
-                            z_depth_m: sim.z_depth_m.clone(),
-                            normals_cam: with_normals.then(|| sim.normals_cam.clone()),
-                        };
+                        let (raw, _) = faces_of_kind(&sim.z_depth_m, kind, seed);
+                        let camera_height = -scene.room_min.y;
+                        let (z_depth_m, _) = faces_to_metric(&raw, kind, Some(camera_height)).expect("affine");
+                        let preds =
+                            FacePredictions { z_depth_m, normals_cam: with_normals.then(|| sim.normals_cam.clone()) };
                         for (k, method) in [Method::Naive, Method::Seam, Method::Rpg360].into_iter().enumerate() {
                             let t = std::time::Instant::now();
                             let r = refine(&gt.rgb, &preds, method, &params, &mut |_| {}).expect("refine");
@@ -146,7 +158,7 @@ mod native {
                         w,
                         w / 2,
                         w / 4,
-                        if with_normals { "depth + normals" } else { "depth only" }
+                        faces_kind
                     );
                     let _ = writeln!(md, "| method | AbsRel | RMSE (m) | δ1 | Chamfer (m) | F@0.1 | IoU@0.1 | F@0.2 |");
                     let _ = writeln!(md, "|---|---|---|---|---|---|---|---|");

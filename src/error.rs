@@ -116,7 +116,7 @@ impl SolveError {
         match self {
             SolveError::Geometry(g) => g.code(),
             SolveError::TooSmallForLevels { .. } => ErrorCode::TooSmall,
-            SolveError::NoValidDepth { .. } => ErrorCode::ModelOutput,
+            SolveError::NoValidDepth { .. } | SolveError::BadFaces { .. } => ErrorCode::ModelOutput,
             SolveError::BadParameter { .. } => ErrorCode::BadOption,
             SolveError::Cancelled => ErrorCode::Cancelled,
             SolveError::GpuUnavailable(_) => ErrorCode::GpuUnavailable,

@@ -84,6 +84,9 @@ pub struct OptionsJs {
     pub params: Option<ParamsJs>,
     /// Refuse panoramas with more pixels.
     pub max_pixels: Option<usize>,
+    /// What `refineFacesWith`'s depth faces hold: "metric", "relative" or "disparity"
+    /// (`estimateDepth` takes it from the model).
+    pub face_kind: Option<String>,
 }
 
 /// The options of `evaluateDepth`.
@@ -166,7 +169,10 @@ mod tests {
 
     #[test]
     fn field_names_come_from_serde() {
-        assert_eq!(field_names::<OptionsJs>(), ["method", "faceSize", "backend", "facts", "params", "maxPixels"]);
+        assert_eq!(
+            field_names::<OptionsJs>(),
+            ["method", "faceSize", "backend", "facts", "params", "maxPixels", "faceKind"]
+        );
         assert_eq!(field_names::<EvalOptionsJs>(), ["maxDepthM", "cropFraction", "medianAlign"]);
         let params = field_names::<ParamsJs>();
         assert_eq!(params.len(), 17);

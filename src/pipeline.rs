@@ -3,6 +3,7 @@
 
 use crate::geometry::{faces_from_erp_colour, FaceSet, Image};
 use crate::model::{DepthModel, ModelError, OutputMeaning};
+use crate::optim::affine::{faces_to_metric, AffineFit, FaceKind};
 use crate::optim::cpu::CpuSolver;
 use crate::optim::Solver;
 use crate::optim::{refine_with, FacePredictions, Method, RefineParams, RefineResult, SolveError};
@@ -13,8 +14,11 @@ use crate::progress::{run_ready, ProgressSink, Stage};
 pub struct PipelineOutput {
     /// The refined panorama.
     pub refined: RefineResult,
-    /// The model's face predictions (z-depth in metres, or relative units scaled to a 2 m median).
+    /// The face predictions as metric z-depth (for a relative or disparity model, after the
+    /// affine alignment of [`crate::optim::affine`]): what `refine --faces` reads back.
     pub faces: FacePredictions,
+    /// How relative or disparity faces were brought to depth (None for a metric model).
+    pub affine: Option<AffineFit>,
     /// The colour faces the model saw.
     pub face_rgb: FaceSet<[f32; 3]>,
     /// Whether depth is relative (the model is not metric).
@@ -35,10 +39,8 @@ pub fn run_pipeline(
     params: &RefineParams,
     progress: &mut dyn FnMut(Stage),
 ) -> Result<PipelineOutput, crate::Error> {
-    run_ready(run_pipeline_with(&CpuSolver, rgb, model, face_size, method, params, progress)).unwrap_or(Err(
-        SolveError::BadParameter { name: "solver", value: 0.0, why: "an asynchronous solver needs run_pipeline_with" }
-            .into(),
-    ))
+    run_ready(run_pipeline_with(&CpuSolver, rgb, model, face_size, method, params, progress))
+        .unwrap_or(Err(SolveError::Internal("the CPU solver waited on a closure sink").into()))
 }
 
 /// Runs the model on the six faces of `rgb` and refines the result with `solver`, reporting
@@ -79,21 +81,15 @@ pub async fn run_pipeline_with<S: Solver, P: ProgressSink + ?Sized>(
         }
     }
     let inference_seconds = t0.elapsed().as_secs_f64();
-    let relative = model.spec().meaning == OutputMeaning::RelativeDepth;
-    if relative {
-        // One global factor keeps the faces' ratios (which the seam alignment fixes) and puts the
-        // median at 2 m, inside the solver's metric depth range.
-        let mut all: Vec<f32> =
-            depth.iter().flat_map(|d| d.pixels.iter().copied()).filter(|v| v.is_finite() && *v > 0.0).collect();
-        if !all.is_empty() {
-            let mid = all.len() / 2;
-            let median = *all.select_nth_unstable_by(mid, f32::total_cmp).1;
-            let k = 2.0 / median;
-            depth.iter_mut().for_each(|d| d.pixels.iter_mut().for_each(|v| *v *= k));
-        }
-    }
+    let kind = match model.spec().meaning {
+        OutputMeaning::RelativeDepth => FaceKind::Relative,
+        OutputMeaning::Disparity => FaceKind::Disparity,
+        _ => FaceKind::Metric,
+    };
+    let relative = kind != FaceKind::Metric;
     let mut it = depth.into_iter();
-    let z_depth_m: FaceSet<f32> = std::array::from_fn(|_| it.next().unwrap_or_else(|| Image::filled(0, 0, 0.0)));
+    let raw: FaceSet<f32> = std::array::from_fn(|_| it.next().unwrap_or_else(|| Image::filled(0, 0, 0.0)));
+    let (z_depth_m, affine) = faces_to_metric(&raw, kind, params.camera_height_m)?;
     let normals_cam = if normals.iter().all(|n| n.is_some()) {
         let mut it = normals.into_iter().flatten();
         Some(std::array::from_fn(|_| it.next().unwrap_or_else(|| Image::filled(0, 0, glam::Vec3::ZERO))))
@@ -102,5 +98,5 @@ pub async fn run_pipeline_with<S: Solver, P: ProgressSink + ?Sized>(
     };
     let faces = FacePredictions { z_depth_m, normals_cam };
     let refined = refine_with(solver, rgb, &faces, method, params, progress).await?;
-    Ok(PipelineOutput { refined, faces, face_rgb, relative, inference_seconds, split_seconds })
+    Ok(PipelineOutput { refined, faces, affine, face_rgb, relative, inference_seconds, split_seconds })
 }

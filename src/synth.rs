@@ -594,6 +594,36 @@ fn intersect_cylinder(c: &SceneCylinder, dir: Vec3) -> Option<(f32, Vec3)> {
     best
 }
 
+/// Turns metric z-depth faces into what an affine-invariant model of `kind` gives: per face
+/// y = s_c·x/median(x) + t_c, x = z (relative) or 1/z (disparity), s_c ∈ U[0.5, 2],
+/// t_c ∈ U[−0.5, 0.5]. Returns the faces and the (s_c, t_c). Metric faces come back unchanged.
+pub fn faces_of_kind(
+    z_depth_m: &FaceSet<f32>,
+    kind: crate::optim::affine::FaceKind,
+    seed: u64,
+) -> (FaceSet<f32>, [(f32, f32); 6]) {
+    use crate::optim::affine::FaceKind;
+    if kind == FaceKind::Metric {
+        return (z_depth_m.clone(), [(1.0, 0.0); 6]);
+    }
+    let x_of = |z: f32| if kind == FaceKind::Relative { z } else { 1.0 / z };
+    let mut all: Vec<f32> = z_depth_m
+        .iter()
+        .flat_map(|f| f.pixels.iter().copied())
+        .filter(|z| z.is_finite() && *z > 0.0)
+        .map(x_of)
+        .collect();
+    let mid = all.len() / 2;
+    let median = if all.is_empty() { 1.0 } else { *all.select_nth_unstable_by(mid, f32::total_cmp).1 };
+    let mut rng = SplitMix64::new(seed.wrapping_mul(0x2545_F491).wrapping_add(99));
+    let affine: [(f32, f32); 6] = std::array::from_fn(|_| (rng.range(0.5, 2.0), rng.range(-0.5, 0.5)));
+    let faces = std::array::from_fn(|c| {
+        let (s, t) = affine[c];
+        z_depth_m[c].map(|&z| if z.is_finite() && z > 0.0 { s * x_of(z) / median + t } else { f32::NAN })
+    });
+    (faces, affine)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

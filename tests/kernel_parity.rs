@@ -6,6 +6,8 @@
 //! rooms, per-face scales, error models, with and without model normals). The tolerances are
 //! in one table, [`TOLERANCES`]. The full-schedule parity is in tests/gpu.rs.
 #![cfg(all(not(target_arch = "wasm32"), feature = "gpu"))]
+// Index loops over the six faces mirror the kernels.
+#![allow(clippy::needless_range_loop)]
 
 use proptest::prelude::*;
 use rpg360::geometry::{CubeFace, ErpGrid};

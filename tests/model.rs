@@ -152,9 +152,10 @@ fn bad_models_are_typed_errors_naming_the_model() {
         "{e}"
     );
 
-    // Disparity is refused, never treated as depth.
-    let e = DepthModel::load(&negative.encode_to_vec(), spec(OutputMeaning::Disparity), "x".into(), 16).unwrap_err();
-    assert!(e.to_string().contains("disparity"), "{e}");
+    // Disparity loads, and its raw output (negative here) is not refused as depth would be: the
+    // affine alignment (optim::affine) brings it to depth, never the raw values themselves.
+    let m = DepthModel::load(&negative.encode_to_vec(), spec(OutputMeaning::Disparity), "x".into(), 16).unwrap();
+    assert!(m.predict_face(&face(16)).is_ok());
 
     // An unknown model without facts: the error lists exactly what is missing.
     let e = resolve_spec(&negative.encode_to_vec(), &Manifest::bundled(), &ModelFacts::default()).unwrap_err();

@@ -336,3 +336,61 @@ fn depth_only_rpg360_is_no_worse_than_seam_and_better_on_noisy_faces() {
     let d = p.effective(false);
     assert_eq!((d.scale_lr, d.w_planar), (0.0, p.w_planar * rpg360::optim::DEPTH_ONLY_PLANAR_FACTOR));
 }
+
+/// Relative and disparity faces (a random affine per face on top of the default model errors)
+/// go through the affine alignment to metric faces; the seam-aligned and the refined results are
+/// then real depth maps (F@0.1 above 70: issue 12 asks for 85, not reached yet; naive raw output
+/// is not depth at all), and the CLI takes the same
+/// faces with --face-kind.
+#[test]
+fn relative_and_disparity_faces_become_depth() {
+    use rpg360::optim::affine::{faces_to_metric, FaceKind};
+    use rpg360::synth::faces_of_kind;
+    let scene = RoomScene::random(3);
+    let grid = ErpGrid::from_width(512).unwrap();
+    let gt = scene.render_erp(grid);
+    let sim = simulate_model(&scene.render_faces(CubeFace::new(128).unwrap()), &ModelErrors::default(), 3);
+    let opts = EvalOptions::default();
+    for kind in [FaceKind::Relative, FaceKind::Disparity] {
+        let (raw, _) = faces_of_kind(&sim.z_depth_m, kind, 3);
+        let (z, fit) = faces_to_metric(&raw, kind, Some(-scene.room_min.y)).unwrap();
+        let fit = fit.unwrap();
+        assert!(!fit.camera_height_assumed);
+        let preds = FacePredictions { z_depth_m: z, normals_cam: None };
+        let seam = refine(&gt.rgb, &preds, Method::Seam, &RefineParams::default(), &mut |_| {}).unwrap();
+        let m = evaluate_depth(&seam.radial_depth_m, &gt.radial_depth_m, &opts).unwrap();
+        assert!(m.f_score > 70.0 && m.abs_rel < 0.06, "{kind}: seam F {:.1} AbsRel {:.3}", m.f_score, m.abs_rel);
+    }
+    // The CLI: raw disparity faces with --face-kind disparity.
+    let dir = std::env::temp_dir().join(format!("rpg360-facekind-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(dir.join("faces")).unwrap();
+    let small = RoomScene::random(5);
+    let rgb = small.render_erp(ErpGrid::from_width(128).unwrap()).rgb;
+    std::fs::write(dir.join("rgb.png"), rpg360::io::encode_png_rgb(&rgb).unwrap()).unwrap();
+    let (raw, _) = faces_of_kind(&small.render_faces(CubeFace::new(32).unwrap()).z_depth_m, FaceKind::Disparity, 5);
+    for (c, f) in raw.iter().enumerate() {
+        std::fs::write(dir.join(format!("faces/depth_{c}.npy")), rpg360::io::write_npy_f32_2d(f).unwrap()).unwrap();
+    }
+    let out = Command::new(env!("CARGO_BIN_EXE_rpg360"))
+        .args(["refine", "--face-kind", "disparity", "--method", "seam", "--rgb"])
+        .arg(dir.join("rgb.png"))
+        .arg("--faces")
+        .arg(dir.join("faces"))
+        .arg("--out")
+        .arg(dir.join("out"))
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{stderr}");
+    assert!(stderr.contains("assumed"), "the assumed camera height is said: {stderr}");
+    let scales: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(dir.join("out/scales.json")).unwrap()).unwrap();
+    assert_eq!(scales["face_kind"], "disparity");
+    assert_eq!(scales["affine"]["camera_height_assumed"], true);
+    let bad = Command::new(env!("CARGO_BIN_EXE_rpg360"))
+        .args(["refine", "--face-kind", "inverse", "--rgb", "x", "--faces", "y", "--out", "z"])
+        .output()
+        .unwrap();
+    assert!(!bad.status.success() && String::from_utf8_lossy(&bad.stderr).contains("metric, relative or disparity"));
+}

@@ -7,6 +7,7 @@ use rpg360::backend::{BackendChoice, SolverBackend};
 use rpg360::geometry::{FaceSet, Image};
 use rpg360::io as rio;
 use rpg360::js_options::{DEFAULT_BACKEND, DEFAULT_METHOD};
+use rpg360::optim::affine::{faces_to_metric, AffineFit, FaceKind};
 use rpg360::optim::{refine_with, FacePredictions, Method, RefineParams};
 
 use super::{in_file, make_dir, read, write, CliError, CliResult};
@@ -34,6 +35,12 @@ pub struct RefineArgs {
     /// Output folder (created if missing).
     #[arg(long)]
     out: PathBuf,
+    /// What depth_c holds: metric (z-depth in metres), relative (z-depth up to a per-face scale and
+    /// shift) or disparity (1/z up to a per-face scale and shift): the model's raw output. Relative
+    /// and disparity faces are aligned per face (affine) and put in metres by --camera-height
+    /// (default 1.6 m, assumed and recorded in scales.json).
+    #[arg(long, default_value_t = FaceKind::Metric)]
+    face_kind: FaceKind,
     #[command(flatten)]
     pub solver: SolverArgs,
 }
@@ -205,6 +212,18 @@ pub fn refine_command(args: RefineArgs) -> CliResult<()> {
         )));
     }
     let params = args.solver.params();
+    let mut preds = preds;
+    let (z_depth_m, affine) =
+        faces_to_metric(&preds.z_depth_m, args.face_kind, params.camera_height_m).map_err(rpg360::Error::from)?;
+    preds.z_depth_m = z_depth_m;
+    if let Some(fit) = &affine {
+        eprintln!(
+            "{} faces aligned per face (affine) and scaled to a camera height of {} m{}",
+            fit.kind,
+            fit.camera_height_m,
+            if fit.camera_height_assumed { " (assumed: give --camera-height)" } else { "" }
+        );
+    }
     let mut last_level = usize::MAX;
     let backend = args.solver.open_backend()?;
     let mut report = |s| {
@@ -216,7 +235,7 @@ pub fn refine_command(args: RefineArgs) -> CliResult<()> {
     };
     let result = pollster::block_on(refine_with(&backend, &rgb, &preds, args.solver.method, &params, &mut report))
         .map_err(rpg360::Error::from)?;
-    write_refine_outputs(&args.out, &result, &rgb, &params)?;
+    write_refine_outputs(&args.out, &result, &rgb, &params, affine.as_ref())?;
     if result.invalid_face_pixels > 0 {
         eprintln!(
             "note: {} face pixels had no usable depth (NaN, ∞, ≤ 0): masked and filled",
@@ -241,6 +260,7 @@ pub fn write_refine_outputs(
     result: &rpg360::optim::RefineResult,
     rgb: &Image<[f32; 3]>,
     params: &RefineParams,
+    affine: Option<&AffineFit>,
 ) -> CliResult<()> {
     make_dir(out)?;
     let lib = |e: rio::IoError| CliError::Lib(e.into());
@@ -262,6 +282,8 @@ pub fn write_refine_outputs(
         "aligned": result.scales_aligned,
         "final": result.scales_final,
         "invalid_face_pixels": result.invalid_face_pixels,
+        "face_kind": affine.map_or(FaceKind::Metric, |a| a.kind),
+        "affine": affine,
     });
     write(&out.join("scales.json"), serde_json::to_string_pretty(&scales).unwrap_or_default().as_bytes())?;
     let log =

@@ -225,7 +225,7 @@ pub fn run_command(args: RunArgs) -> CliResult<()> {
         &mut report,
     ))
     .map_err(|e| CliError::File { path: model_path.clone(), source: e })?;
-    write_refine_outputs(&args.out, &out.refined, &rgb, &params)?;
+    write_refine_outputs(&args.out, &out.refined, &rgb, &params, out.affine.as_ref())?;
     let faces_dir = args.out.join("faces");
     make_dir(&faces_dir)?;
     let lib = |e: rio::IoError| CliError::Lib(e.into());
@@ -245,6 +245,8 @@ pub fn run_command(args: RunArgs) -> CliResult<()> {
         "model_sha256": model.sha256(),
         "model_input": model.input_size(),
         "relative_depth": out.relative,
+        "face_kind": out.affine.as_ref().map_or("metric", |a| a.kind.as_str()),
+        "camera_height_assumed": out.affine.as_ref().is_some_and(|a| a.camera_height_assumed),
         "face_size": face_size,
         "inference_seconds": out.inference_seconds,
         "total_seconds": t.elapsed().as_secs_f64(),

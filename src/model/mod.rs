@@ -203,12 +203,6 @@ fn tract_err<'a>(model: &'a str, stage: &'static str) -> impl Fn(TractError) -> 
 impl DepthModel {
     /// Loads a model from bytes and compiles it for faces of `face_size` pixels.
     pub fn load(bytes: &[u8], spec: ModelSpec, sha256: String, face_size: usize) -> Result<Self, ModelError> {
-        if spec.meaning == OutputMeaning::Disparity {
-            return Err(ModelError::Unsupported {
-                model: spec.name.clone(),
-                why: "its output is disparity (inverse depth up to an affine map), which needs an affine fit that rpg360 does not do yet; it is never treated as depth".into(),
-            });
-        }
         if spec.meaning == OutputMeaning::Normals {
             return Err(ModelError::Unsupported {
                 model: spec.name.clone(),
@@ -282,7 +276,10 @@ impl DepthModel {
         let depth_t = outputs.first().ok_or(ModelError::BadOutput { model: s.name.clone(), shape: vec![] })?;
         let (oh, ow, values) = depth_map(&s.name, depth_t)?;
         let total = values.len();
-        let bad = values.iter().filter(|v| !(v.is_finite() && **v > 0.0)).count();
+        // Metric depth must be positive; relative depth and disparity are affine in the truth, so
+        // any finite value can be right (optim::affine brings them to depth).
+        let usable = |v: f32| v.is_finite() && (v > 0.0 || s.meaning != OutputMeaning::MetricDepth);
+        let bad = values.iter().filter(|v| !usable(**v)).count();
         if bad * 2 > total {
             return Err(ModelError::BadValues { model: s.name.clone(), bad, total });
         }

@@ -4,6 +4,8 @@
 //! Stages, each its own module:
 //! - [`prepare`]: faces → per-level problems: merged radial depth D̄, normals n̄ (from the model
 //!   or from face depth), confidence m, face index, and the texture-weighted graph.
+//! - [`affine`]: relative-depth and disparity faces → metric z-depth faces (per-face affine from
+//!   the seams, the global shift from seam smoothness, the metric scale from the camera height).
 //! - [`align`]: robust seam alignment of the six λ_c (METHOD.md §3, first trap), gauge fixed to
 //!   geometric mean 1. It is the `seam` method, and the initialisation of `rpg360`.
 //! - [`loss`]: L = 50·L_p + 0.5·L_d + 10·L_n with hand-derived gradients (checked against central
@@ -19,6 +21,7 @@
 //! - Between levels depth passes by an edge-aware (joint bilateral) ×2 upsampling guided by the
 //!   finer level's λ·D̄, instead of nearest, so planes stay smooth and edges stay sharp.
 
+pub mod affine;
 pub mod align;
 pub mod confidence;
 pub mod cpu;
@@ -56,6 +59,9 @@ pub enum SolveError {
     /// The GPU was asked for (`--backend gpu`, `backend: 'webgpu'`) but cannot run this problem.
     #[error("the GPU solver is unavailable: {0}")]
     GpuUnavailable(String),
+    /// Relative or disparity faces that cannot be brought to depth (constant, all invalid, ≤ 0).
+    #[error("the model's faces cannot be aligned{}: {why}", face.map(|c| format!(" (face {c})")).unwrap_or_default())]
+    BadFaces { face: Option<usize>, why: String },
     /// An invariant of rpg360 itself did not hold (a bug, whatever the input).
     #[error("internal error: {0} (a bug in rpg360; please report it)")]
     Internal(&'static str),

@@ -11,6 +11,7 @@ use wasm_bindgen::JsCast;
 
 use crate::backend::{BackendChoice, SolverBackend};
 use crate::geometry::{ErpGrid, Image};
+use crate::optim::affine::{faces_to_metric, FaceKind};
 use crate::optim::{refine_with, Method, RefineParams};
 use crate::progress::{ProgressSink, Stage};
 
@@ -27,6 +28,7 @@ struct Options {
     facts: JsValue,
     params: RefineParams,
     max_pixels: usize,
+    face_kind: Option<FaceKind>,
 }
 
 fn parse_options(options: &JsValue) -> Result<Options, JsValue> {
@@ -68,6 +70,10 @@ fn parse_options(options: &JsValue) -> Result<Options, JsValue> {
         facts,
         params,
         max_pixels: raw.max_pixels.unwrap_or(DEFAULT_MAX_PIXELS),
+        face_kind: match raw.face_kind.as_deref() {
+            None => None,
+            Some(k) => Some(k.parse().map_err(|e: String| bad_option(format!("options.faceKind: {e}")))?),
+        },
     })
 }
 
@@ -232,6 +238,11 @@ pub async fn estimate_depth(
     on_progress: Option<js_sys::Function>,
 ) -> Result<RefineOutput, JsValue> {
     let opts = parse_options(&options)?;
+    if opts.face_kind.is_some() {
+        return Err(bad_option(
+            "options.faceKind is for refineFacesWith: estimateDepth takes it from the model (the manifest's outputs[].meaning, or facts.outputMeaning)",
+        ));
+    }
     let mut sink = JsSink::new(on_progress);
     let stop = |sink: &mut JsSink, e: JsValue| sink.stop_error(e);
     if sink.report(Stage::Decode).await.is_break() {
@@ -287,7 +298,9 @@ pub async fn refine_faces_with(
         return Err(sink.stop_error(cancelled()));
     }
     let rgb = panorama_from_js(&image, opts.max_pixels)?;
-    let preds = predictions_from_js("refineFacesWith", &depth_faces, normal_faces.as_deref())?;
+    let mut preds = predictions_from_js("refineFacesWith", &depth_faces, normal_faces.as_deref())?;
+    let kind = opts.face_kind.unwrap_or(FaceKind::Metric);
+    preds.z_depth_m = faces_to_metric(&preds.z_depth_m, kind, opts.params.camera_height_m).map_err(lib_err)?.0;
     let backend = open_backend(opts.method, opts.backend).await?;
     let r = match refine_with(&backend, &rgb, &preds, opts.method, &opts.params, &mut sink).await {
         Ok(r) => r,

@@ -1,0 +1,550 @@
+//! Relative-depth and disparity faces → metric z-depth faces (issue 12, part 2).
+//!
+//! An affine-invariant model gives, per face c, y = s_c·x + t_c of the true quantity x (z-depth
+//! for a relative-depth model, 1/z for a disparity model), with an unknown scale *and* shift per
+//! face. Three steps, each in the model's own space first:
+//! 1. **Per-face affine from the seams.** Where two faces meet, both see the same point at the same
+//!    ‖K⁻¹p̃‖, so x agrees across the seam: a_a·y_i + b_a = a_b·y_j + b_b for every seam pair (each
+//!    side extrapolated to the seam midpoint). Twelve unknowns, robust least squares (Cauchy IRLS
+//!    from the residuals' MAD), with the gauge Σ a_c = 6, Σ b_c = 0 as exact constraints. This
+//!    leaves one global affine map of x undetermined, which no seam can fix.
+//! 2. **The global shift from the geometry.** A wrong shift of x bends space: with relative depth
+//!    planes stop being planes, with disparity each face's planes tilt toward its own axis, so a
+//!    smooth surface creases where it crosses a seam (and the extreme, x all equal, is the cube).
+//!    The shift is the one that makes ln ρ smooth across the seams: the median, over seam pairs,
+//!    of the difference of the slopes of ln ρ on either side, minimised by a grid and a golden
+//!    section search.
+//! 3. **Metric scale from the camera height.** The floor under the camera (the centre of the down
+//!    face) is put `camera_height_m` below it; without a given height [`DEFAULT_CAMERA_HEIGHT_M`]
+//!    is assumed, and the result says so.
+//!
+//! The metric faces then go through the same merge, seam alignment and graph optimisation as a
+//! metric model's (depth-only faces: plane-fit normals, λ fixed).
+
+use crate::geometry::{face_size_of, CubeFace, ErpGrid, Face, FaceSet, Image};
+
+use super::SolveError;
+
+/// What a model's per-face output means.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum FaceKind {
+    /// z-depth in metres (up to a per-face scale).
+    Metric,
+    /// z-depth up to a per-face scale and shift.
+    Relative,
+    /// 1/z up to a per-face scale and shift.
+    Disparity,
+}
+
+impl FaceKind {
+    /// The name the CLI and JS use.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            FaceKind::Metric => "metric",
+            FaceKind::Relative => "relative",
+            FaceKind::Disparity => "disparity",
+        }
+    }
+}
+
+impl std::fmt::Display for FaceKind {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.as_str())
+    }
+}
+
+impl std::str::FromStr for FaceKind {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        match s {
+            "metric" => Ok(FaceKind::Metric),
+            "relative" => Ok(FaceKind::Relative),
+            "disparity" => Ok(FaceKind::Disparity),
+            other => Err(format!("unknown face kind '{other}': use metric, relative or disparity")),
+        }
+    }
+}
+
+/// Camera height above the floor assumed for the metric scale of relative and disparity faces
+/// when none is given (a tripod or a hand-held 360 camera at eye level: 1.6 m).
+pub const DEFAULT_CAMERA_HEIGHT_M: f32 = 1.6;
+
+/// How the faces were brought to metric z-depth.
+#[derive(Clone, Debug, PartialEq, serde::Serialize)]
+pub struct AffineFit {
+    /// The faces' kind.
+    pub kind: FaceKind,
+    /// Per face: x = a_c·(y − centre)/spread + b_c (model units normalised by `centre`, `spread`).
+    pub a: [f32; 6],
+    /// Per face: the shift b_c.
+    pub b: [f32; 6],
+    /// Median of the model's output (the normalisation's centre).
+    pub centre: f32,
+    /// Median absolute deviation of the model's output (the normalisation's spread).
+    pub spread: f32,
+    /// The global shift of x found from the geometry.
+    pub global_shift: f32,
+    /// Metres per unit of the aligned z.
+    pub metric_scale: f32,
+    /// Camera height used for the metric scale (metres).
+    pub camera_height_m: f32,
+    /// Whether that height was assumed ([`DEFAULT_CAMERA_HEIGHT_M`]) rather than given.
+    pub camera_height_assumed: bool,
+    /// Seam pairs the affine fit used.
+    pub seam_pairs: usize,
+    /// Face pixels left without a positive depth (masked downstream, like invalid metric depth).
+    pub masked_pixels: usize,
+}
+
+/// A seam pair in model units: faces (a, b), both sides extrapolated to the seam, and the ERP
+/// pixels [i−2, i−1, i, j, j+1, j+2] for the slope test.
+#[derive(Clone, Copy, Debug)]
+struct Pair {
+    a: usize,
+    b: usize,
+    ya: f64,
+    yb: f64,
+    px: [usize; 6],
+}
+
+/// Width of the ERP grid the fit works on (the seams need no more).
+const WORK_WIDTH_MAX: usize = 1024;
+
+/// Brings relative or disparity faces (the model's raw output) to metric z-depth. Metric faces
+/// are returned as they are. Non-finite values are masked and counted; a face without any usable
+/// value, or one that is constant, is an error that names it.
+pub fn faces_to_metric(
+    raw: &FaceSet<f32>,
+    kind: FaceKind,
+    camera_height_m: Option<f32>,
+) -> Result<(FaceSet<f32>, Option<AffineFit>), SolveError> {
+    if kind == FaceKind::Metric {
+        return Ok((raw.clone(), None));
+    }
+    let face_size = face_size_of(raw)?;
+    check_faces(raw, kind)?;
+    let mut values: Vec<f32> = raw.iter().flat_map(|f| f.pixels.iter().copied()).filter(|v| v.is_finite()).collect();
+    let centre = median_f32(&mut values);
+    let mut dev: Vec<f32> = values.iter().map(|v| (v - centre).abs()).collect();
+    let spread = median_f32(&mut dev).max(f32::MIN_POSITIVE);
+    let norm = |y: f32| ((y - centre) / spread) as f64;
+
+    let width = (4 * face_size).clamp(8, WORK_WIDTH_MAX);
+    let grid = ErpGrid::from_width(width)?;
+    let (w, h) = (grid.width(), grid.height());
+    let Samples { y, face, rho } = sample_faces(raw, grid, &norm)?;
+    let pairs = seam_pairs(&y, &face, w, h);
+    if pairs.len() < 12 {
+        return Err(SolveError::BadFaces {
+            face: None,
+            why: format!("only {} usable seam pixel pairs; the faces are too small or mostly invalid", pairs.len()),
+        });
+    }
+    let sigma: [f64; 6] = std::array::from_fn(|c| {
+        let ys: Vec<f64> = raw[c].pixels.iter().filter(|v| v.is_finite()).map(|&v| norm(v)).collect();
+        let mean = ys.iter().sum::<f64>() / ys.len().max(1) as f64;
+        (ys.iter().map(|y| (y - mean) * (y - mean)).sum::<f64>() / ys.len().max(1) as f64).sqrt()
+    });
+    let (a, b) = fit_affine(&pairs, &sigma);
+    let x_hat: Vec<f64> = (0..y.len()).map(|k| a[face[k]] * y[k] + b[face[k]]).collect();
+    let global_shift = find_global_shift(&x_hat, &rho, &pairs, kind);
+
+    // The faces in aligned z (unit scale), then metres from the floor under the camera.
+    let to_z = |c: usize, value: f32| -> f32 {
+        if !value.is_finite() {
+            return f32::NAN;
+        }
+        let x = a[c] * norm(value) + b[c] + global_shift;
+        let z = match kind {
+            FaceKind::Relative => x,
+            _ => 1.0 / x,
+        };
+        if z.is_finite() && z > 0.0 {
+            z as f32
+        } else {
+            f32::NAN
+        }
+    };
+    let mut faces: FaceSet<f32> = std::array::from_fn(|c| raw[c].map(|&v| to_z(c, v)));
+    let (height, assumed) = match camera_height_m {
+        Some(hm) => (hm, false),
+        None => (DEFAULT_CAMERA_HEIGHT_M, true),
+    };
+    let floor = floor_distance(&faces[3]).ok_or(SolveError::BadFaces {
+        face: Some(3),
+        why: "the down face has no usable depth under the camera, so the metric scale cannot be set".into(),
+    })?;
+    let metric_scale = height / floor;
+    let mut masked = 0;
+    for f in faces.iter_mut() {
+        for z in f.pixels.iter_mut() {
+            if z.is_finite() {
+                *z *= metric_scale;
+            } else {
+                masked += 1;
+            }
+        }
+    }
+    let fit = AffineFit {
+        kind,
+        a: a.map(|v| v as f32),
+        b: b.map(|v| v as f32),
+        centre,
+        spread,
+        global_shift: global_shift as f32,
+        metric_scale,
+        camera_height_m: height,
+        camera_height_assumed: assumed,
+        seam_pairs: pairs.len(),
+        masked_pixels: masked,
+    };
+    Ok((faces, Some(fit)))
+}
+
+/// The normalised model output per ERP pixel, bilinear within its face (NaN where a neighbour
+/// is not finite), with the face and ρ = ‖K⁻¹p̃‖ = 1/(S·axis) of the exact direction: slopes of
+/// ln ρ need smooth samples, which the nearest-pixel merge does not give.
+fn sample_faces(raw: &FaceSet<f32>, grid: ErpGrid, norm: &dyn Fn(f32) -> f64) -> Result<Samples, SolveError> {
+    let f = face_size_of(raw)?;
+    let cam = CubeFace::new(f)?;
+    let n = grid.len();
+    let (mut y, mut face, mut rho) = (Vec::with_capacity(n), Vec::with_capacity(n), Vec::with_capacity(n));
+    let max = (f - 1) as f64;
+    for v in 0..grid.height() {
+        for u in 0..grid.width() {
+            let dir = grid.dir_from_pixel(u, v);
+            let c = Face::from_dir(dir);
+            let (x, yy) = cam.face_xy_from_dir(c, dir).unwrap_or((0.0, 0.0));
+            let (px, py) = ((x - 0.5).clamp(0.0, max), (yy - 0.5).clamp(0.0, max));
+            let (x0, y0) = (px.floor() as usize, py.floor() as usize);
+            let (x1, y1) = ((x0 + 1).min(f - 1), (y0 + 1).min(f - 1));
+            let (fx, fy) = (px - x0 as f64, py - y0 as f64);
+            let at = |i: usize, j: usize| raw[c.index()].pixels[j * f + i];
+            let corners = [at(x0, y0), at(x1, y0), at(x0, y1), at(x1, y1)];
+            let value = if corners.iter().all(|v| v.is_finite()) {
+                let [a, b, cc, d] = corners.map(norm);
+                (a * (1.0 - fx) + b * fx) * (1.0 - fy) + (cc * (1.0 - fx) + d * fx) * fy
+            } else {
+                f64::NAN
+            };
+            let axis = c.world_from_cam() * glam::Vec3::Z;
+            y.push(value);
+            face.push(c.index());
+            rho.push(1.0 / (dir.dot(axis) as f64).max(1e-6));
+        }
+    }
+    Ok(Samples { y, face, rho })
+}
+
+/// Per ERP pixel: the normalised output, its face, and ρ.
+struct Samples {
+    y: Vec<f64>,
+    face: Vec<usize>,
+    rho: Vec<f64>,
+}
+
+/// Refuses faces that cannot be relative depth or disparity: a face with (almost) no finite
+/// value, an output that is constant everywhere, or a "disparity" that is nowhere positive. One
+/// constant face is fine: a fronto-parallel wall or ceiling gives one (its seams place it).
+fn check_faces(raw: &FaceSet<f32>, kind: FaceKind) -> Result<(), SolveError> {
+    let (mut lo, mut hi) = (f32::INFINITY, f32::NEG_INFINITY);
+    for (c, f) in raw.iter().enumerate() {
+        let finite = f.pixels.iter().filter(|v| v.is_finite()).count();
+        if finite * 10 < f.pixels.len() {
+            return Err(SolveError::BadFaces {
+                face: Some(c),
+                why: format!("only {finite} of {} values are finite", f.pixels.len()),
+            });
+        }
+        for &v in f.pixels.iter().filter(|v| v.is_finite()) {
+            (lo, hi) = (lo.min(v), hi.max(v));
+        }
+    }
+    if hi - lo <= 1e-6 * hi.abs().max(lo.abs()).max(1e-30) {
+        return Err(SolveError::BadFaces {
+            face: None,
+            why: format!("every value of every face is {lo}: a {kind} model's output must vary"),
+        });
+    }
+    if kind == FaceKind::Disparity && hi <= 0.0 {
+        return Err(SolveError::BadFaces {
+            face: None,
+            why: format!("no disparity is positive (the largest is {hi}): is the output really disparity?"),
+        });
+    }
+    Ok(())
+}
+
+fn median_f32(v: &mut [f32]) -> f32 {
+    if v.is_empty() {
+        return 0.0;
+    }
+    let mid = v.len() / 2;
+    *v.select_nth_unstable_by(mid, f32::total_cmp).1
+}
+
+fn median_f64(v: &mut [f64]) -> f64 {
+    if v.is_empty() {
+        return 0.0;
+    }
+    let mid = v.len() / 2;
+    *v.select_nth_unstable_by(mid, f64::total_cmp).1
+}
+
+/// Seam pairs of 4-neighbours i | j on two faces, each with two more pixels on its own face
+/// (i−1, i−2 and j+1, j+2 along the same line), all finite.
+fn seam_pairs(y: &[f64], face: &[usize], w: usize, h: usize) -> Vec<Pair> {
+    let mut out = Vec::new();
+    let mut push = |line: [usize; 6]| {
+        let [m2, m1, i, j, p1, p2] = line;
+        let (fa, fb) = (face[i], face[j]);
+        if fa == fb || face[m1] != fa || face[m2] != fa || face[p1] != fb || face[p2] != fb {
+            return;
+        }
+        if line.iter().any(|&k| !y[k].is_finite()) {
+            return;
+        }
+        out.push(Pair { a: fa, b: fb, ya: 1.5 * y[i] - 0.5 * y[m1], yb: 1.5 * y[j] - 0.5 * y[p1], px: line });
+    };
+    for v in 0..h {
+        for u in 0..w {
+            let col = |d: isize| (u as isize + d).rem_euclid(w as isize) as usize + v * w;
+            push([col(-2), col(-1), col(0), col(1), col(2), col(3)]);
+            if v >= 2 && v + 3 < h {
+                let row = |d: isize| (v as isize + d) as usize * w + u;
+                push([row(-2), row(-1), row(0), row(1), row(2), row(3)]);
+            }
+        }
+    }
+    out
+}
+
+/// Dense Gaussian elimination with partial pivoting (n ≤ 14 here).
+fn solve_dense(mut a: Vec<Vec<f64>>, mut b: Vec<f64>) -> Vec<f64> {
+    let n = b.len();
+    for col in 0..n {
+        let piv = (col..n).max_by(|&x, &y| a[x][col].abs().total_cmp(&a[y][col].abs())).unwrap_or(col);
+        a.swap(col, piv);
+        b.swap(col, piv);
+        let d = a[col][col];
+        if d.abs() < 1e-300 {
+            continue;
+        }
+        for r in col + 1..n {
+            let f = a[r][col] / d;
+            for c in col..n {
+                a[r][c] -= f * a[col][c];
+            }
+            b[r] -= f * b[col];
+        }
+    }
+    let mut x = vec![0.0; n];
+    for r in (0..n).rev() {
+        let s: f64 = b[r] - (r + 1..n).map(|c| a[r][c] * x[c]).sum::<f64>();
+        x[r] = if a[r][r].abs() > 1e-300 { s / a[r][r] } else { 0.0 };
+    }
+    x
+}
+
+/// Weighted least squares of a_a·ya + b_a − a_b·yb − b_b = 0 with Σ a_c·σ_c = 6 and Σ b_c = 0
+/// (Lagrange), σ_c the spread of face c's output: the mean spread of x over the faces is one. (A
+/// plain Σ a_c = 6 lets a constant face, a ceiling seen head-on, take the whole gauge while the
+/// others collapse to one constant, with no residual at all.)
+fn weighted_affine(pairs: &[Pair], weights: &[f64], sigma: &[f64; 6]) -> ([f64; 6], [f64; 6]) {
+    const N: usize = 14;
+    let mut m = vec![vec![0.0; N]; N];
+    let rhs_len = N;
+    let mut rhs = vec![0.0; rhs_len];
+    for (p, &wgt) in pairs.iter().zip(weights) {
+        let mut g = [0.0f64; 12];
+        g[p.a] += p.ya;
+        g[6 + p.a] += 1.0;
+        g[p.b] -= p.yb;
+        g[6 + p.b] -= 1.0;
+        for r in 0..12 {
+            if g[r] == 0.0 {
+                continue;
+            }
+            for c in 0..12 {
+                m[r][c] += wgt * g[r] * g[c];
+            }
+        }
+    }
+    // A face without seams keeps a = 1, b = 0 (a tiny pull toward them).
+    let total: f64 = weights.iter().sum::<f64>().max(1.0);
+    for r in 0..12 {
+        m[r][r] += total * 1e-9;
+    }
+    for c in 0..6 {
+        rhs[c] += total * 1e-9;
+        m[c][12] = sigma[c];
+        m[12][c] = sigma[c];
+        m[6 + c][13] = 1.0;
+        m[13][6 + c] = 1.0;
+    }
+    rhs[12] = 6.0;
+    rhs[13] = 0.0;
+    let x = solve_dense(m, rhs);
+    (std::array::from_fn(|c| x[c]), std::array::from_fn(|c| x[6 + c]))
+}
+
+/// The per-face affine maps from the seam pairs (robust).
+fn fit_affine(pairs: &[Pair], sigma: &[f64; 6]) -> ([f64; 6], [f64; 6]) {
+    let mut weights = vec![1.0; pairs.len()];
+    let (mut a, mut b) = weighted_affine(pairs, &weights, sigma);
+    for _ in 0..30 {
+        let residual = |p: &Pair| a[p.a] * p.ya + b[p.a] - a[p.b] * p.yb - b[p.b];
+        let mut abs_res: Vec<f64> = pairs.iter().map(|p| residual(p).abs()).collect();
+        let mad = median_f64(&mut abs_res);
+        let c = (2.385 * 1.4826 * mad).max(1e-4);
+        for (wgt, p) in weights.iter_mut().zip(pairs) {
+            let e = residual(p) / c;
+            *wgt = 1.0 / (1.0 + e * e);
+        }
+        let (na, nb) = weighted_affine(pairs, &weights, sigma);
+        let change = na.iter().zip(&a).chain(nb.iter().zip(&b)).map(|(x, y)| (x - y).abs()).fold(0.0, f64::max);
+        (a, b) = (na, nb);
+        if change < 1e-9 {
+            break;
+        }
+    }
+    (a, b)
+}
+
+/// How much ln ρ creases at the seams for shift β: per seam (face pair), the median of the
+/// signed crease (slope of ln ρ before the seam − slope after it, each taken at the seam by a
+/// quadratic through the side's three pixels, so that the smooth curvature of ln ρ on the ERP
+/// grid does not read as a crease), then the pair-count-weighted mean of |median|. The crease
+/// does not change sign with the scan direction, so a wrong shift shows as a consistent median
+/// per seam while pixel noise averages out (a median of |crease| would be noise-dominated).
+fn seam_crease(x_hat: &[f64], rho: &[f64], pairs: &[Pair], kind: FaceKind, beta: f64) -> f64 {
+    let ln_rho = |k: usize| {
+        let x = x_hat[k] + beta;
+        let z = if kind == FaceKind::Relative { x } else { 1.0 / x };
+        if z > 0.0 && z.is_finite() {
+            Some((z * rho[k]).ln())
+        } else {
+            None
+        }
+    };
+    let mut per_seam: std::collections::BTreeMap<(usize, usize), Vec<f64>> = Default::default();
+    let mut broken = 0usize;
+    for p in pairs {
+        let key = (p.a.min(p.b), p.a.max(p.b));
+        match p.px.map(ln_rho) {
+            [Some(f0), Some(f1), Some(f2), Some(g0), Some(g1), Some(g2)] => {
+                // Samples at t = −2.5, −1.5, −0.5 and 0.5, 1.5, 2.5 (the seam at t = 0).
+                let slope_a = 0.5 * (f2 - f0) + 1.5 * (f0 - 2.0 * f1 + f2);
+                let slope_b = 0.5 * (g2 - g0) - 1.5 * (g0 - 2.0 * g1 + g2);
+                per_seam.entry(key).or_default().push(slope_a - slope_b);
+            }
+            _ => broken += 1,
+        }
+    }
+    let (mut sum, mut count) = (0.0, 0usize);
+    for creases in per_seam.values_mut() {
+        sum += median_f64(creases).abs().min(1.0) * creases.len() as f64;
+        count += creases.len();
+    }
+    // A pair whose depth is not positive counts as a full crease.
+    (sum + broken as f64) / (count + broken).max(1) as f64
+}
+
+/// The global shift of x that makes ln ρ smoothest across the seams.
+fn find_global_shift(x_hat: &[f64], rho: &[f64], pairs: &[Pair], kind: FaceKind) -> f64 {
+    let mut finite: Vec<f64> = x_hat.iter().copied().filter(|v| v.is_finite()).collect();
+    finite.sort_by(f64::total_cmp);
+    let low = finite[finite.len() / 200];
+    let high = finite[finite.len() - 1 - finite.len() / 200];
+    let span = (high - low).max(1e-9);
+    // x + β must stay positive almost everywhere; beyond 50 spans x is nearly constant (the cube).
+    let lo = -low + 1e-3 * span;
+    let hi = -low + 50.0 * span;
+    let beta_at = |t: f64| lo + (hi - lo) * t * t * t;
+    let score = |t: f64| seam_crease(x_hat, rho, pairs, kind, beta_at(t));
+    const GRID: usize = 64;
+    let scores: Vec<f64> = (0..=GRID).map(|k| score(k as f64 / GRID as f64)).collect();
+    let best = (0..=GRID).min_by(|&x, &y| scores[x].total_cmp(&scores[y])).unwrap_or(0);
+    let (mut l, mut r) = (best.saturating_sub(1) as f64 / GRID as f64, (best + 1).min(GRID) as f64 / GRID as f64);
+    let phi = 0.5 * (5f64.sqrt() - 1.0);
+    for _ in 0..30 {
+        let (m1, m2) = (r - phi * (r - l), l + phi * (r - l));
+        if score(m1) <= score(m2) {
+            r = m2;
+        } else {
+            l = m1;
+        }
+    }
+    beta_at(0.5 * (l + r))
+}
+
+/// Median z over the central part of the down face (the floor under the camera).
+fn floor_distance(down: &Image<f32>) -> Option<f32> {
+    let f = down.width;
+    let (c0, c1) = (f * 3 / 8, (f * 5 / 8).max(f * 3 / 8 + 1));
+    let mut z: Vec<f32> = (c0..c1)
+        .flat_map(|j| (c0..c1).map(move |i| (i, j)))
+        .map(|(i, j)| *down.at(i, j))
+        .filter(|z| z.is_finite() && *z > 0.0)
+        .collect();
+    (!z.is_empty()).then(|| median_f32(&mut z))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::geometry::CubeFace;
+    use crate::synth::{faces_of_kind, RoomScene};
+
+    /// Exact faces, a known affine per face: the fit recovers z up to the global gauge.
+    #[test]
+    fn a_known_affine_per_face_is_recovered_up_to_the_gauge() {
+        for (kind, seed) in [(FaceKind::Disparity, 3u64), (FaceKind::Relative, 5)] {
+            let scene = RoomScene::random(seed);
+            let truth = scene.render_faces(CubeFace::new(64).unwrap()).z_depth_m;
+            let (raw, _) = faces_of_kind(&truth, kind, seed);
+            let (z, fit) = faces_to_metric(&raw, kind, None).unwrap();
+            let fit = fit.unwrap();
+            assert!(fit.camera_height_assumed && fit.camera_height_m == DEFAULT_CAMERA_HEIGHT_M);
+            // One global factor k = z / truth for every face pixel.
+            let mut ratios: Vec<f32> = (0..6)
+                .flat_map(|c| z[c].pixels.iter().zip(&truth[c].pixels).map(|(a, b)| a / b).collect::<Vec<_>>())
+                .filter(|r| r.is_finite())
+                .collect();
+            let k = median_f32(&mut ratios);
+            let mut rel: Vec<f32> = ratios.iter().map(|r| (r / k - 1.0).abs()).collect();
+            rel.sort_by(f32::total_cmp);
+            let (med, p95) = (rel[rel.len() / 2], rel[rel.len() * 95 / 100]);
+            assert!(med < 0.01 && p95 < 0.05, "{kind}: z/truth varies: median {med:.4}, p95 {p95:.4} ({fit:?})");
+        }
+    }
+
+    #[test]
+    fn bad_faces_are_named() {
+        let scene = RoomScene::random(2);
+        let truth = scene.render_faces(CubeFace::new(32).unwrap()).z_depth_m;
+        let (raw, _) = faces_of_kind(&truth, FaceKind::Disparity, 2);
+        let mut constant = raw.clone();
+        constant.iter_mut().for_each(|f| f.pixels.iter_mut().for_each(|v| *v = 0.0));
+        let e = faces_to_metric(&constant, FaceKind::Disparity, None).unwrap_err();
+        assert!(e.to_string().contains("must vary"), "{e}");
+        let mut negative = raw.clone();
+        negative.iter_mut().for_each(|f| f.pixels.iter_mut().for_each(|v| *v = -v.abs() - 0.1));
+        let e = faces_to_metric(&negative, FaceKind::Disparity, None).unwrap_err();
+        assert!(e.to_string().contains("no disparity is positive"), "{e}");
+        let mut nan_face = raw.clone();
+        nan_face[4].pixels.iter_mut().for_each(|v| *v = f32::NAN);
+        let e = faces_to_metric(&nan_face, FaceKind::Relative, None).unwrap_err();
+        assert!(e.to_string().contains("face 4") && e.to_string().contains("finite"), "{e}");
+        assert_eq!(e.code(), crate::ErrorCode::ModelOutput);
+        // NaN in a few pixels is masked and counted, not an error.
+        let (mut raw, _) = faces_of_kind(&truth, FaceKind::Disparity, 2);
+        raw[1].pixels[10] = f32::NAN;
+        raw[2].pixels[20] = f32::INFINITY;
+        let (z, fit) = faces_to_metric(&raw, FaceKind::Disparity, Some(1.5)).unwrap();
+        assert!(z[1].pixels[10].is_nan() && fit.unwrap().masked_pixels >= 2);
+        assert_eq!("disparity".parse::<FaceKind>(), Ok(FaceKind::Disparity));
+        assert!("inverse".parse::<FaceKind>().is_err());
+    }
+}
