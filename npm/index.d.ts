@@ -28,6 +28,7 @@ export type ErrorCode =
   | 'BAD_MODEL'
   /** the model produced NaN, ∞ or negative depth */
   | 'MODEL_OUTPUT'
+  /** a bad option value, or an option key the function does not know (the message names it and lists the known ones) */
   | 'BAD_OPTION'
   /** the AbortSignal was aborted (the error's `name` is then 'AbortError') */
   | 'CANCELLED'
@@ -87,7 +88,11 @@ export type ModelId = 'fastdepth' | (string & {});
 export type Method = 'naive' | 'seam' | 'rpg360';
 export type Backend = 'auto' | 'webgpu' | 'cpu';
 
-export type Stage = 'decode' | 'split' | 'inference' | 'prepare' | 'align' | 'solve' | 'done';
+/**
+ * The stages, in the order they run: `model` loads the model and opens the solver backend;
+ * refineFaces reports from `prepare` on.
+ */
+export type Stage = 'decode' | 'model' | 'split' | 'inference' | 'prepare' | 'align' | 'solve' | 'done';
 
 /** Extra progress details (an empty object except in `solve`: the level and the current loss). */
 export interface ProgressInfo {
@@ -135,6 +140,11 @@ export interface ModelFacts {
   outputMeaning?: 'metric_depth' | 'relative_depth' | 'disparity';
 }
 
+/**
+ * Options common to estimateDepth and refineFaces. Every function of this package refuses an
+ * option key it does not know (RPG360Error 'BAD_OPTION' naming the key), so a misspelt option
+ * is never silently ignored.
+ */
 export interface CommonOptions {
   method?: Method;
   /** cube face size in pixels (default: panorama width / 4) */
@@ -166,6 +176,7 @@ export type RefineOptions = CommonOptions;
 /** Seconds per stage. */
 export interface Timings {
   decode?: number;
+  model?: number;
   split?: number;
   inference?: number;
   prepare?: number;

@@ -235,6 +235,24 @@ assert.equal(seamOnGpu.backend, 'cpu', "method 'seam' has no optimisation, so no
 seamOnGpu.free();
 ok(`backend 'webgpu' with method 'seam' runs: ${seamOnGpu.backendReason}`);
 await rejects(estimateDepth(room, { ...small, onProgress: 'yes' }), 'BAD_OPTION', 'onProgress that is not a function');
+await rejects(estimateDepth(room, 'seam'), 'BAD_OPTION', 'options that are not an object');
+
+// ------------------------------------------------------------------ misspelt option keys are refused, never ignored
+/** `call` must fail with BAD_OPTION naming `key`, listing `known` (all of them), suggesting `near`. */
+async function refusesKey(what, call, key, { known = [], near } = {}) {
+  let progressCalls = 0;
+  const err = await rejects(Promise.resolve().then(() => call(() => progressCalls++)), 'BAD_OPTION', `${what} with the unknown option '${key}'`);
+  assert.ok(err.message.includes(`unknown option '${key}'`), `${what}: the message names '${key}': ${err.message}`);
+  for (const k of known) assert.ok(err.message.includes(k), `${what}: the message lists the known option '${k}': ${err.message}`);
+  if (near) assert.ok(err.message.includes(`did you mean '${near}'`), `${what}: the message suggests '${near}': ${err.message}`);
+  assert.equal(progressCalls, 0, `${what}: nothing ran`);
+}
+const ESTIMATE_KEYS = ['method', 'faceSize', 'backend', 'params', 'maxPixels', 'onProgress', 'signal', 'model', 'modelUrl', 'fetch', 'facts'];
+const REFINE_KEYS = ['method', 'faceSize', 'backend', 'params', 'maxPixels', 'onProgress', 'signal'];
+await refusesKey('estimateDepth', (onProgress) => estimateDepth(room, { ...small, onProgress, methd: 'naive' }), 'methd', { known: ESTIMATE_KEYS, near: 'method' });
+await refusesKey('estimateDepth', (onProgress) => estimateDepth(room, { ...small, onProgress, facesize: 32 }), 'facesize', { known: ESTIMATE_KEYS, near: 'faceSize' });
+await refusesKey('estimateDepth', (onProgress) => estimateDepth(room, { ...small, onProgress, iterations: [1, 1, 1] }), 'iterations', { known: ESTIMATE_KEYS });
+await refusesKey('loadModel', () => rpg.loadModel('fastdepth', { ulr: modelPath }), 'ulr', { known: ['url', 'signal', 'fetch'], near: 'url' });
 
 // ------------------------------------------------------------------ cancellation
 let calls = 0;
@@ -314,6 +332,14 @@ checkResult(refinedOpt, 'refineFaces(rpg360)', { width: 256, method: 'rpg360' })
 assert.ok(toPLY(refinedOpt).length > 1000);
 ok('refineFaces(rpg360) with solver params, and its export');
 await rejects(refineFaces(room, cube.slice(0, 5)), 'BAD_OPTION', 'refineFaces with 5 faces');
+await refusesKey('refineFaces', (onProgress) => refineFaces(room, cube, undefined, { onProgress, methd: 'naive' }), 'methd', { known: REFINE_KEYS, near: 'method' });
+await refusesKey('refineFaces', (onProgress) => refineFaces(room, cube, undefined, { onProgress, facts: { inputMultiple: 32 } }), 'facts', { known: REFINE_KEYS });
+await refusesKey('refineFaces', (onProgress) => refineFaces(room, cube, undefined, { onProgress, model: modelBytes }), 'model', { known: REFINE_KEYS });
+for (const [name, fn] of Object.entries({ toPLY, toGLB, toPNG16, toEXR, toNormalsPNG })) {
+  await refusesKey(name, () => fn(refinedOpt, { binary: false }), 'binary');
+  assert.ok(fn(refinedOpt, undefined).length > 100, `${name}(result, undefined) still works`);
+}
+ok('every public function with options refuses a misspelt key with BAD_OPTION that names it');
 await rejects(refineFaces(room, cube, [new Float32Array(3)]), 'BAD_OPTION', 'refineFaces with 1 normal face');
 await rejects(refineFaces(garbage, cube), 'BAD_IMAGE', 'refineFaces of a bad image');
 const pre2 = new AbortController();

@@ -64,7 +64,7 @@ export async function everything(file: Blob, bitmap: ImageBitmap, modelBytes: Ui
   const verified: string[] = models.filter((m) => m.verified && m.sha256 !== null).map((m) => m.id);
   const fetched = await loadModel('fastdepth', { url: '/models/fastdepth.onnx', signal: AbortSignal.timeout(60_000) });
 
-  const stages: Stage[] = [];
+  const stages: Stage[] = ['model'];
   const onProgress: ProgressCallback = (stage, done, total, extra) => {
     stages.push(stage);
     if (stage === 'solve' && extra?.loss !== undefined) console.log(extra.level, extra.levels, extra.loss.toFixed(4), done / total);
@@ -149,6 +149,10 @@ export async function everything(file: Blob, bitmap: ImageBitmap, modelBytes: Ui
   await estimateDepth(42, { model: modelBytes });
   // @ts-expect-error iterations are three numbers
   await estimateDepth(file, { model: modelBytes, params: { iterations: [10, 10] } });
+  // @ts-expect-error a misspelt option (refused at run time too, with BAD_OPTION)
+  await estimateDepth(file, { model: modelBytes, methd: 'seam' });
+  // @ts-expect-error refineFaces takes no model facts
+  await refineFaces(file, depthFaces, null, { facts: { inputMultiple: 32 } });
   // @ts-expect-error unknown solver parameter
   await estimateDepth(file, { model: modelBytes, params: { iterationz: [1, 1, 1] } });
   // @ts-expect-error unknown code
