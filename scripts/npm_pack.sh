@@ -30,8 +30,8 @@ out=target/npm-pkg
 rm -rf "$out"
 mkdir -p "$out"
 cp "$wasm_pkg/rpg360.js" "$wasm_pkg/rpg360.d.ts" "$wasm_pkg/rpg360_bg.wasm" "$out/"
-cp npm/index.js npm/node.js npm/core.js npm/index.d.ts npm/README.md npm/LICENSE-MIT npm/LICENSE-APACHE "$out/"
-node npm/tools/assemble.mjs "$out"
+cp npm/node.js npm/index.d.ts npm/README.md npm/LICENSE-MIT npm/LICENSE-APACHE "$out/"
+node npm/tools/assemble.mjs "$out" # + core.js, index.js, models.js: npm/tools/core_files.mjs
 
 json=$(cd "$out" && npm pack --json --silent 2>/dev/null)
 file=$(node -e 'const [p]=JSON.parse(process.argv[1]); const mb=(n)=>(n/1048576).toFixed(2)+" MiB";

@@ -1,17 +1,16 @@
-// Completes the package in OUT (scripts/npm_pack.sh copies the files first):
+// Completes the package in OUT (scripts/npm_pack.sh copies the other files first):
+//   core.js, index.js, models.js  the JS core (npm/tools/core_files.mjs, shared with www/)
 //   package.json          npm/package.json with the version of Cargo.toml
-//   models.js             the models of models-manifest.json as an ES module (no JSON import,
-//                         no fetch: every bundler and runtime reads it the same way)
 //   models-manifest.json  the manifest itself, for reference
 //   THIRD-PARTY-LICENSES.md  the Rust crates compiled into rpg360_bg.wasm, with their licences
 // Usage: node npm/tools/assemble.mjs OUT
 import { readFileSync, writeFileSync, existsSync, readdirSync } from 'node:fs';
 import { execFileSync } from 'node:child_process';
 import { dirname, join, resolve } from 'node:path';
-import { fileURLToPath } from 'node:url';
+import { root, writeCore } from './core_files.mjs';
 
-const root = resolve(dirname(fileURLToPath(import.meta.url)), '..', '..');
 const out = resolve(process.argv[2] || join(root, 'target', 'npm-pkg'));
+const manifestText = writeCore(out);
 
 // --- package.json
 const cargo = readFileSync(join(root, 'Cargo.toml'), 'utf8');
@@ -26,16 +25,8 @@ for (const f of pkg.files) {
 }
 writeFileSync(join(out, 'package.json'), JSON.stringify(pkg, null, 2) + '\n');
 
-// --- models.js and the manifest
-const manifestText = readFileSync(join(root, 'models-manifest.json'), 'utf8');
-const manifest = JSON.parse(manifestText);
-if (!Array.isArray(manifest.models)) throw new Error('models-manifest.json has no models array');
+// --- the manifest, for reference
 writeFileSync(join(out, 'models-manifest.json'), manifestText);
-writeFileSync(
-  join(out, 'models.js'),
-  '// Generated from models-manifest.json by npm/tools/assemble.mjs.\n' +
-    `export const MODELS = ${JSON.stringify(manifest.models, null, 1)};\n`,
-);
 
 // --- third-party licences: the crates a wasm32 build links (normal dependencies only)
 const cargoArgs = ['--locked', '--offline', '--manifest-path', join(root, 'Cargo.toml')];
