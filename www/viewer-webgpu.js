@@ -1,8 +1,10 @@
 // The WebGPU renderer of the point cloud. WebGPU has no point size, so every point is an
-// instanced screen-aligned quad (6 vertices, instance = ERP pixel) sized like the WebGL2 points
-// (viewer.js): at least the pixel's footprint on screen, so surfaces close up without holes.
-import { ViewerBase } from './viewer.js';
+// instanced screen-aligned quad (6 vertices, instance = ERP pixel, reading its point and colour
+// from per-instance vertex buffers) sized like the WebGL2 points (viewer.js): at least the
+// pixel's footprint on screen, so surfaces close up without holes. The points come from
+// viewer-base.js, like WebGL2's.
 import { lutRgba } from './colormap.js';
+import { CLEAR_RGB, ViewerBase } from './viewer-base.js';
 
 const WGSL = /* wgsl */ `
 struct U {
@@ -10,43 +12,32 @@ struct U {
   eye: vec4f,        // xyz
   range: vec2f,      // colour-map range (m)
   viewport: vec2f,   // drawing buffer size (px)
-  size: vec2u,       // ERP width, height
   mode: u32,         // 0 photo, 1 depth colour map
-  pad0: u32,
   pointSize: f32,
   focalPx: f32,
   cutY: f32,
-  pad1: f32,
+  pixelAngle: f32,   // the angle one ERP pixel spans (2π / W)
 };
 @group(0) @binding(0) var<uniform> u: U;
-@group(0) @binding(1) var depthTex: texture_2d<f32>;
-@group(0) @binding(2) var colourTex: texture_2d<f32>;
-@group(0) @binding(3) var mapTex: texture_2d<f32>;
+@group(0) @binding(1) var mapTex: texture_2d<f32>;
 
 struct VOut { @builtin(position) pos: vec4f, @location(0) colour: vec3f };
-const PI = 3.14159265358979;
 
-@vertex fn vs(@builtin(vertex_index) vi: u32, @builtin(instance_index) ii: u32) -> VOut {
+@vertex fn vs(@builtin(vertex_index) vi: u32, @location(0) point: vec3f, @location(1) photo: vec4f) -> VOut {
   var o: VOut;
   o.pos = vec4f(2.0, 2.0, 2.0, 1.0); // outside the clip volume: dropped
   o.colour = vec3f(0.0);
-  let x = ii % u.size.x;
-  let y = ii / u.size.x;
-  let d = textureLoad(depthTex, vec2u(x, y), 0).r;
-  if (!(d > 0.0 && d < 1e30)) { return o; }
-  let theta = (f32(x) + 0.5) / f32(u.size.x) * 2.0 * PI - PI;
-  let phi = 0.5 * PI - (f32(y) + 0.5) / f32(u.size.y) * PI;
-  let p = vec3f(sin(theta) * cos(phi), sin(phi), -cos(theta) * cos(phi)) * d;
-  if (p.y > u.cutY) { return o; }
-  let clip = u.viewProj * vec4f(p, 1.0);
+  let d = length(point); // the origin = no depth (viewer-base.js)
+  if (d == 0.0 || point.y > u.cutY) { return o; }
+  let clip = u.viewProj * vec4f(point, 1.0);
   let w = max(clip.w, 1e-3);
-  let footprint = u.focalPx * d * (2.0 * PI / f32(u.size.x)) * length(p - u.eye.xyz) / (w * w) * 1.3;
+  let footprint = u.focalPx * d * u.pixelAngle * length(point - u.eye.xyz) / (w * w) * 1.3;
   let sizePx = clamp(max(u.pointSize, footprint), 1.0, 12.0);
   var corners = array<vec2f, 6>(vec2f(-1.0, -1.0), vec2f(1.0, -1.0), vec2f(-1.0, 1.0),
                                 vec2f(-1.0, 1.0), vec2f(1.0, -1.0), vec2f(1.0, 1.0));
   o.pos = clip + vec4f(corners[vi] * sizePx / u.viewport * clip.w, 0.0, 0.0);
   if (u.mode == 0u) {
-    o.colour = textureLoad(colourTex, vec2u(x, y), 0).rgb;
+    o.colour = photo.rgb;
   } else {
     let t = clamp((d - u.range.x) / max(u.range.y - u.range.x, 1e-6), 0.0, 1.0);
     o.colour = textureLoad(mapTex, vec2u(u32(t * 255.0 + 0.5), 0u), 0).rgb;
@@ -56,6 +47,7 @@ const PI = 3.14159265358979;
 
 @fragment fn fs(i: VOut) -> @location(0) vec4f { return vec4f(i.colour, 1.0); }
 `;
+const UNIFORM_BYTES = 128; // struct U above, padded to 16
 
 export class WebGPUViewer extends ViewerBase {
   /**
@@ -95,46 +87,44 @@ export class WebGPUViewer extends ViewerBase {
       ctx.configure({ device, format: this.format, alphaMode: 'opaque' });
     }
     const module = device.createShaderModule({ code: WGSL });
-    const tex = (binding) => ({ binding, visibility: GPUShaderStage.VERTEX, texture: { sampleType: 'unfilterable-float' } });
     this.layout = device.createBindGroupLayout({
-      entries: [{ binding: 0, visibility: GPUShaderStage.VERTEX, buffer: { type: 'uniform' } }, tex(1), tex(2), tex(3)],
+      entries: [
+        { binding: 0, visibility: GPUShaderStage.VERTEX, buffer: { type: 'uniform' } },
+        { binding: 1, visibility: GPUShaderStage.VERTEX, texture: { sampleType: 'unfilterable-float' } },
+      ],
     });
+    const perInstance = (shaderLocation, format, arrayStride) => ({ arrayStride, stepMode: 'instance', attributes: [{ shaderLocation, offset: 0, format }] });
     this.pipeline = device.createRenderPipeline({
       layout: device.createPipelineLayout({ bindGroupLayouts: [this.layout] }),
-      vertex: { module, entryPoint: 'vs' },
+      vertex: { module, entryPoint: 'vs', buffers: [perInstance(0, 'float32x3', 12), perInstance(1, 'unorm8x4', 4)] },
       fragment: { module, entryPoint: 'fs', targets: [{ format: this.format }] },
       primitive: { topology: 'triangle-list' },
       depthStencil: { format: 'depth24plus', depthWriteEnabled: true, depthCompare: 'less' },
     });
-    this.uniforms = device.createBuffer({ size: 128, usage: GPUBufferUsage.UNIFORM | GPUBufferUsage.COPY_DST });
+    this.uniforms = device.createBuffer({ size: UNIFORM_BYTES, usage: GPUBufferUsage.UNIFORM | GPUBufferUsage.COPY_DST });
     this.mapTex = device.createTexture({ size: [256, 1], format: 'rgba8unorm', usage: GPUTextureUsage.TEXTURE_BINDING | GPUTextureUsage.COPY_DST });
+    this.bindGroup = device.createBindGroup({
+      layout: this.layout,
+      entries: [{ binding: 0, resource: { buffer: this.uniforms } }, { binding: 1, resource: this.mapTex.createView() }],
+    });
     this.ready = true;
     this.setColourMap('turbo');
   }
 
-  upload(depth, rgba) {
-    const d = this.device;
-    this.depthTex?.destroy();
-    this.colourTex?.destroy();
-    const usage = GPUTextureUsage.TEXTURE_BINDING | GPUTextureUsage.COPY_DST;
-    this.depthTex = d.createTexture({ size: [this.width, this.height], format: 'r32float', usage });
-    this.colourTex = d.createTexture({ size: [this.width, this.height], format: 'rgba8unorm', usage });
-    d.queue.writeTexture({ texture: this.colourTex }, rgba, { bytesPerRow: this.width * 4 }, [this.width, this.height]);
-    this.uploadDepth(depth);
-    this.bindGroup = d.createBindGroup({
-      layout: this.layout,
-      entries: [
-        { binding: 0, resource: { buffer: this.uniforms } },
-        { binding: 1, resource: this.depthTex.createView() },
-        { binding: 2, resource: this.colourTex.createView() },
-        { binding: 3, resource: this.mapTex.createView() },
-      ],
-    });
+  /** A vertex buffer holding `data`, replacing `old` unless it has the same size. */
+  vertexBuffer(old, data) {
+    if (old && old.size === data.byteLength) {
+      this.device.queue.writeBuffer(old, 0, data);
+      return old;
+    }
+    old?.destroy();
+    const b = this.device.createBuffer({ size: data.byteLength, usage: GPUBufferUsage.VERTEX | GPUBufferUsage.COPY_DST });
+    this.device.queue.writeBuffer(b, 0, data);
+    return b;
   }
 
-  uploadDepth(depth) {
-    this.device.queue.writeTexture({ texture: this.depthTex }, depth, { bytesPerRow: this.width * 4 }, [this.width, this.height]);
-  }
+  uploadPoints(points) { this.pointsBuf = this.vertexBuffer(this.pointsBuf, points); }
+  uploadColours(rgba) { this.coloursBuf = this.vertexBuffer(this.coloursBuf, rgba); }
 
   setColourMap(name) {
     this.device.queue.writeTexture({ texture: this.mapTex }, lutRgba(name), { bytesPerRow: 256 * 4 }, [256, 1]);
@@ -157,22 +147,25 @@ export class WebGPUViewer extends ViewerBase {
       this.depthBuffer = d.createTexture({ size: [cw, ch], format: 'depth24plus', usage: GPUTextureUsage.RENDER_ATTACHMENT });
     }
     const enc = d.createCommandEncoder();
+    const [r, g, b] = CLEAR_RGB;
     const pass = enc.beginRenderPass({
-      colorAttachments: [{ view: (this.target ?? this.ctx.getCurrentTexture()).createView(), clearValue: { r: 0.04, g: 0.045, b: 0.06, a: 1 }, loadOp: 'clear', storeOp: 'store' }],
+      colorAttachments: [{ view: (this.target ?? this.ctx.getCurrentTexture()).createView(), clearValue: { r, g, b, a: 1 }, loadOp: 'clear', storeOp: 'store' }],
       depthStencilAttachment: { view: this.depthBuffer.createView(), depthClearValue: 1, depthLoadOp: 'clear', depthStoreOp: 'discard' },
     });
-    if (this.points && this.bindGroup) {
-      const buf = new ArrayBuffer(128);
+    if (this.points && this.pointsBuf && this.coloursBuf) {
+      const buf = new ArrayBuffer(UNIFORM_BYTES);
       const f = new Float32Array(buf), u = new Uint32Array(buf);
       f.set(this.viewProj(), 0);
       f.set(this.eye(), 16);
       f[20] = this.range[0]; f[21] = this.range[1];
       f[22] = cw; f[23] = ch;
-      u[24] = this.width; u[25] = this.height; u[26] = this.mode;
-      f[28] = this.pointSize * this.dpr; f[29] = focal; f[30] = this.cutY();
+      u[24] = this.mode;
+      f[25] = this.pointSize * this.dpr; f[26] = focal; f[27] = this.cutY(); f[28] = this.pixelAngle;
       d.queue.writeBuffer(this.uniforms, 0, buf);
       pass.setPipeline(this.pipeline);
       pass.setBindGroup(0, this.bindGroup);
+      pass.setVertexBuffer(0, this.pointsBuf);
+      pass.setVertexBuffer(1, this.coloursBuf);
       pass.draw(6, this.points);
     }
     pass.end();
