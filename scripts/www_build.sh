@@ -2,6 +2,8 @@
 # Assembles the servable app in target/www-site/:
 #   www/ (page, worker, viewer, service worker, manifest)    → ./
 #   target/wasm-pkg/ (scripts/build_wasm.sh)                   → pkg/
+#   the npm package's JS core (npm/tools/core_files.mjs)       → pkg/ (core.js, index.js, models.js):
+#     www/worker.js runs on it, so the page and the package share one JS layer
 #   tests/assets/panoramas/da2_a0.png + its licence            → sample/
 #   the default model from the cache (sha256-checked)          → models/fastdepth.onnx
 #   models-manifest.json                                       → ./
@@ -33,6 +35,7 @@ for f in www/*; do
   case "$(basename "$f")" in README.md|.gitignore) ;; *) cp -r "$f" "$site/";; esac
 done
 cp "$pkg/rpg360.js" "$pkg/rpg360_bg.wasm" "$site/pkg/"
+node npm/tools/core_files.mjs "$site/pkg"
 cp tests/assets/panoramas/da2_a0.png tests/assets/panoramas/LICENSE-DA2-Apache-2.0.txt "$site/sample/"
 cp "$model" "$site/models/fastdepth.onnx"
 cp models-manifest.json "$site/"
@@ -47,6 +50,10 @@ node -e '
   }
 ' "$site/pkg/rpg360_bg.wasm" "$site/pkg/rpg360.js" "$site/models/fastdepth.onnx"
 
+# The service worker caches the app shell at install: every file but the sample, the models and
+# the compressed copies (those are cached when first fetched).
+shell=$(cd "$site" && find . -type f ! -name sw.js ! -name '*.br' ! -name '*.gz' ! -path './sample/*' ! -path './models/*' | sed 's#^\./##' | sort | sed "s/.*/'&'/" | paste -sd, -)
+sed -i "s#/\* SHELL_FILES \*/#$shell#" "$site/sw.js"
 # A new build gets a new service-worker cache (the id is a hash of everything the site serves).
 build_id=$(cd "$site" && find . -type f ! -name sw.js ! -name '*.br' ! -name '*.gz' -print0 | sort -z | xargs -0 sha256sum | sha256sum | cut -c1-16)
 sed -i "s/BUILD_ID/$build_id/" "$site/sw.js"

@@ -1,5 +1,7 @@
 #!/usr/bin/env bash
-# End-to-end test of the browser app: builds the site (scripts/www_build.sh), serves it on a free
+# End-to-end test of the browser app: first tests/e2e/modules.mjs (no browser: no import cycles,
+# no module over 400 lines, nothing of the npm core re-implemented in www/, the message kinds,
+# the point maths), then builds the site (scripts/www_build.sh), serves it on a free
 # localhost port, runs tests/e2e/run.mjs in headless Chromium twice (with --enable-unsafe-webgpu,
 # and without it: the CPU path), stops the server. Screenshots, exports and summary.json land in
 # target/e2e/. Installs Chromium (apt) and playwright-core (npm, tests/e2e/node_modules) if missing.
@@ -17,6 +19,9 @@ if [ ! -x "${CHROMIUM:-/usr/bin/chromium}" ]; then
   log "apt-get install chromium"
   apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium
 fi
+
+log "module checks (tests/e2e/modules.mjs)"
+node tests/e2e/modules.mjs --www www
 
 bash scripts/www_build.sh
 

@@ -1,12 +1,12 @@
 // Service worker: caches the app shell and the engine (wasm) at install so that a second visit
 // works offline; the sample panorama and the bundled model are cached the first time the user
 // fetches them. Only same-origin GET requests are handled; nothing is ever sent elsewhere.
-// www_build.sh replaces BUILD_ID with a hash of the site so that a new build gets a new cache.
+// www_build.sh replaces BUILD_ID with a hash of the site so that a new build gets a new cache,
+// and SHELL_FILES with every file of the site but the sample, the models and the compressed
+// copies (so a new module of the page or of the npm core in pkg/ is cached without a list to
+// keep in step here).
 const CACHE = 'rpg360-BUILD_ID';
-const SHELL = [
-  './', 'index.html', 'style.css', 'main.js', 'worker.js', 'viewer.js', 'colormap.js',
-  'manifest.webmanifest', 'icon.svg', 'models-manifest.json', 'pkg/rpg360.js', 'pkg/rpg360_bg.wasm',
-];
+const SHELL = ['./', /* SHELL_FILES */];
 
 self.addEventListener('install', (ev) => {
   ev.waitUntil(caches.open(CACHE).then((c) => c.addAll(SHELL)).then(() => self.skipWaiting()));

@@ -1,43 +1,33 @@
-// The module Web Worker that owns the wasm instance (DESIGN.md §7). The page talks to it only by
-// messages:
-//   page → worker  {type:'run', id, image: ArrayBuffer, model: ArrayBuffer, options}
-//                  {type:'cancel', id}
-//                  {type:'export', id, kind}   kind: depthPng16 | depthExr | normalsPng | pointsPly | sceneGlb
-//   worker → page  {type:'ready', version, backendInfo} | {type:'fatal', message}
-//                  {type:'progress', id, stage, done, total, info}
-//                  {type:'result', id, ...arrays and facts}
-//                  {type:'error', id, code, message, fatal}
-//                  {type:'exported', id, kind, bytes} | {type:'export-error', id, kind, message}
-import init, * as raw from './pkg/rpg360.js';
+// The module Web Worker that owns the wasm instance (DESIGN.md §7). It is a client of the npm
+// package's JS core, which www_build.sh puts in pkg/ next to the wasm-pack build: the yield to
+// the event loop (so a cancel arrives), the model's sha256 check, the option checks, the result
+// extraction and the export formats all come from there. This file only turns messages
+// (messages.js) into calls of that API and back.
+import init, { backendInfo, estimateDepth, loadModel, version } from './pkg/index.js';
+import { EXPORT_FORMATS, exportAs } from './pkg/core.js';
+import { LOAD_STAGE, checkMessage, fromWorker, toWorker } from './messages.js';
 
-let output = null; // the RefineOutput of the last successful run (kept for exports)
-let cancelled = new Set();
-let running = null;
+/** The model the site ships (scripts/www_build.sh), checked against the manifest's sha256. */
+const BUNDLED_MODEL = { id: 'fastdepth', url: new URL('./models/fastdepth.onnx', import.meta.url) };
 
-// A macrotask yield that is not clamped like nested setTimeout: a MessageChannel round trip.
-const channel = new MessageChannel();
-const waiting = [];
-channel.port1.onmessage = () => waiting.shift()?.();
-const nextTask = () => new Promise((resolve) => { waiting.push(resolve); channel.port2.postMessage(0); });
+let kept = null; // the result of the last successful run (its wasm memory serves the exports)
+let current = null; // { id, controller } of the run in progress
+
+const post = (msg, transfer = []) => self.postMessage(msg, transfer);
 
 const ready = (async () => {
   await init();
-  let backendInfo = null;
-  if (typeof raw.backendInfo === 'function') {
-    try { backendInfo = await raw.backendInfo(); } catch (e) { backendInfo = { webgpu: false, reason: String(e?.message ?? e) }; }
-  }
-  return { version: raw.version(), backendInfo };
+  let info = null;
+  try { info = await backendInfo(); } catch (e) { info = { webgpu: false, reason: String(e?.message ?? e) }; }
+  return { version: version(), backendInfo: { webgpu: info.webgpu, reason: info.reason }, exports: EXPORT_FORMATS.map(({ kind, label }) => ({ kind, label })) };
 })();
 
 ready.then(
-  (info) => self.postMessage({ type: 'ready', ...info }),
-  (e) => self.postMessage({ type: 'fatal', message: `the engine could not start: ${e?.message ?? e}` }),
+  (info) => post(fromWorker.ready(info)),
+  (e) => post(fromWorker.fatal({ message: `the engine could not start: ${e?.message ?? e}` })),
 );
 
-function call(out, name, ...args) {
-  return typeof out[name] === 'function' ? out[name](...args) : undefined;
-}
-
+/** Depth statistics for the page (its colour-map range and the test hooks). */
 function statistics(depth) {
   const v = new Float32Array(depth.length);
   let n = 0;
@@ -53,91 +43,80 @@ function statistics(depth) {
   return { count: n, min: s[0], max: s[n - 1], median: q(0.5), p02: q(0.02), p98: q(0.98), mean: sum / n };
 }
 
-async function run({ id, image, model, options }) {
+async function modelBytes(model, signal, progress) {
+  if (!model.bundled) {
+    progress(LOAD_STAGE, 1, 1, { detail: `your file ${model.name}` });
+    return model.bytes;
+  }
+  progress(LOAD_STAGE, 0, 1, { detail: 'fetching and checking the bundled model…' });
+  const t = performance.now();
+  const bytes = await loadModel(BUNDLED_MODEL.id, { url: BUNDLED_MODEL.url, signal });
+  progress(LOAD_STAGE, 1, 1, { detail: `bundled FastDepth, sha256 checked — ${((performance.now() - t) / 1000).toFixed(2)} s` });
+  return bytes;
+}
+
+async function run({ id, image, model, options }, controller) {
   await ready;
   const started = performance.now();
-  const onProgress = (stage, done, total, info) => {
-    self.postMessage({ type: 'progress', id, stage, done, total, info: info ?? null });
-    // Yield one macrotask so that a 'cancel' message can be handled, then tell the engine.
-    return nextTask().then(() => !cancelled.has(id));
-  };
-  let out;
+  const progress = (stage, done, total, info) => post(fromWorker.progress({ id, stage, done, total, info: info ?? null }));
   try {
-    if (typeof raw.estimateDepth !== 'function') {
-      throw Object.assign(new Error('this engine build has no estimateDepth export; rebuild target/wasm-pkg'), { code: 'INTERNAL' });
-    }
-    out = await raw.estimateDepth(new Uint8Array(image), new Uint8Array(model), options, onProgress);
+    const bytes = await modelBytes(model, controller.signal, progress);
+    const r = await estimateDepth(image, { ...options, model: bytes, signal: controller.signal, onProgress: progress });
+    const msg = fromWorker.result({
+      id,
+      width: r.width,
+      height: r.height,
+      backend: r.backend,
+      backendReason: r.backendReason,
+      method: r.method,
+      invalidFacePixels: r.invalidFacePixels,
+      timings: { ...r.timings },
+      scalesAligned: r.scales.aligned,
+      scalesFinal: r.scales.final,
+      workerMs: performance.now() - started,
+      stats: statistics(r.depth),
+      statsBefore: statistics(r.mergedDepth),
+      depth: r.depth,
+      merged: r.mergedDepth,
+      aligned: r.alignedDepth,
+      normals: r.normals,
+      confidence: r.confidence,
+      rgba: r.rgba,
+    });
+    kept?.free();
+    kept = r;
+    // The arrays are the core's copies: hand them over (the worker keeps only the wasm side).
+    post(msg, [msg.depth, msg.merged, msg.aligned, msg.normals, msg.confidence, msg.rgba].map((a) => a.buffer));
   } finally {
-    cancelled.delete(id);
+    if (current?.id === id) current = null;
   }
-  const width = out.width;
-  const height = out.height ?? width / 2;
-  const depth = out.depthM();
-  const merged = call(out, 'mergedDepthM') ?? null;
-  const aligned = call(out, 'alignedDepthM') ?? null;
-  const normals = out.normals();
-  const confidence = out.confidence();
-  const rgba = call(out, 'rgba') ?? null;
-  const timings = call(out, 'timings') ?? null;
-  const result = {
-    type: 'result',
-    id,
-    width,
-    height,
-    backend: out.backend,
-    backendReason: out.backendReason ?? '',
-    method: out.method ?? options?.method ?? 'rpg360',
-    invalidFacePixels: out.invalidFacePixels,
-    timings: timings ? { ...timings } : null,
-    scalesAligned: Array.from(out.scalesAligned()),
-    scalesFinal: Array.from(out.scalesFinal()),
-    workerMs: performance.now() - started,
-    stats: statistics(depth),
-    statsBefore: merged ? statistics(merged) : null,
-    depth,
-    merged,
-    aligned,
-    normals,
-    confidence,
-    rgba,
-  };
-  output?.free();
-  output = out;
-  const transfer = [depth, merged, aligned, normals, confidence, rgba].filter(Boolean).map((a) => a.buffer);
-  self.postMessage(result, transfer);
 }
 
 function exportFile({ id, kind }) {
-  const allowed = ['depthPng16', 'depthExr', 'normalsPng', 'pointsPly', 'sceneGlb'];
   try {
-    if (!output) throw new Error('there is no result to export yet');
-    if (!allowed.includes(kind) || typeof output[kind] !== 'function') throw new Error(`this engine cannot export ${kind}`);
-    const bytes = output[kind]();
-    self.postMessage({ type: 'exported', id, kind, bytes }, [bytes.buffer]);
+    if (!kept) throw new Error('there is no result to export yet');
+    const bytes = exportAs(kept, kind);
+    const { file, mime } = EXPORT_FORMATS.find((f) => f.kind === kind);
+    post(fromWorker.exported({ id, kind, file, mime, bytes }), [bytes.buffer]);
   } catch (e) {
-    self.postMessage({ type: 'export-error', id, kind, message: e?.message ?? String(e) });
+    post(fromWorker.exportError({ id, kind, message: e?.message ?? String(e) }));
   }
 }
 
 self.onmessage = (ev) => {
-  const msg = ev.data;
+  const msg = checkMessage(ev.data, toWorker.kinds);
   if (msg.type === 'cancel') {
-    if (running === msg.id) cancelled.add(msg.id);
+    if (current?.id === msg.id) current.controller.abort(new Error('cancelled on the page'));
   } else if (msg.type === 'export') {
     exportFile(msg);
   } else if (msg.type === 'run') {
-    running = msg.id;
-    run(msg).catch((e) => {
-      // A wasm trap (RuntimeError: unreachable, out of memory) leaves the instance unusable:
-      // the page re-creates the worker. Errors from the engine carry a code and stay recoverable.
-      const fatal = e instanceof WebAssembly.RuntimeError || !(e instanceof Error);
-      self.postMessage({
-        type: 'error',
-        id: msg.id,
-        code: e?.code ?? null,
-        message: e?.message ?? String(e),
-        fatal,
-      });
-    }).finally(() => { if (running === msg.id) running = null; });
+    const controller = new AbortController(); // before anything is awaited: a cancel may follow at once
+    current = { id: msg.id, controller };
+    run(msg, controller).catch((e) => {
+      // A wasm trap (the core reports it as INTERNAL with the RuntimeError as its cause) leaves
+      // the instance unusable: the page re-creates the worker. Coded errors stay recoverable.
+      const fatal = e?.cause instanceof WebAssembly.RuntimeError || !(e instanceof Error);
+      post(fromWorker.error({ id: msg.id, code: e?.code ?? null, message: e?.message ?? String(e), fatal }));
+    });
   }
 };

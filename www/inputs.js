@@ -1,0 +1,111 @@
+// The inputs: the panorama (file picker, drop zone, the sample), the model (the bundled one or
+// an .onnx file, picked or dropped), the facts of an unknown model and the settings. A new
+// panorama emits 'panorama' on the store; `runSettings()` says what the next run uses.
+const MAX_FILE_BYTES = 256 * 1024 * 1024;
+
+const codedError = (message, code) => Object.assign(new Error(message), { code });
+
+async function readFile(file) {
+  if (file.size > MAX_FILE_BYTES) throw codedError(`${file.name} is ${(file.size / 2 ** 20).toFixed(0)} MB; the limit is ${MAX_FILE_BYTES / 2 ** 20} MB`, 'TOO_LARGE');
+  return file.arrayBuffer();
+}
+
+const isModelName = (name) => /\.onnx$/i.test(name);
+
+/** "a, b, c" → three numbers, or undefined when empty; `what` names the field in the error. */
+function numbers(text, count, what, test = Number.isFinite) {
+  const v = text.trim();
+  if (!v) return undefined;
+  const a = v.split(/[\s,]+/).map(Number);
+  if (a.length !== count || !a.every(test)) throw codedError(`${what} needs ${count} numbers; got "${v}"`, 'BAD_OPTION');
+  return a;
+}
+
+export function setupInputs(store, status) {
+  const $ = (id) => document.getElementById(id);
+  const el = {
+    drop: $('drop'), pano: $('pano-input'), sample: $('sample'), panoName: $('pano-name'),
+    model: $('model-input'), modelName: $('model-name'), method: $('method'), backend: $('backend'), iterations: $('iterations'),
+  };
+
+  function setPanorama(name, bytes) {
+    store.panorama = { name, bytes };
+    el.panoName.textContent = `Panorama: ${name} (${(bytes.byteLength / 1024).toFixed(0)} KB)`;
+    store.emit('panorama', store.panorama);
+  }
+
+  function setModelFile(name, bytes) {
+    store.modelFile = { name, bytes };
+    document.querySelector('input[name=model][value=file]').checked = true;
+    el.modelName.textContent = `Model: ${name} (${(bytes.byteLength / 2 ** 20).toFixed(1)} MB)`;
+  }
+
+  async function takeFiles(files) {
+    let pano = null;
+    for (const f of files) {
+      try {
+        if (isModelName(f.name)) setModelFile(f.name, await readFile(f));
+        else pano = f;
+      } catch (e) { status.show(e.message, e.code); }
+    }
+    if (pano) {
+      try { setPanorama(pano.name, await readFile(pano)); } catch (e) { status.show(e.message, e.code); status.state = 'error'; }
+    }
+  }
+
+  el.pano.addEventListener('change', () => { if (el.pano.files.length) takeFiles([...el.pano.files]); el.pano.value = ''; });
+  el.model.addEventListener('change', async () => {
+    const f = el.model.files[0];
+    el.model.value = '';
+    if (!f) return;
+    try { setModelFile(f.name, await readFile(f)); } catch (e) { status.show(e.message, e.code); }
+  });
+  for (const t of ['dragenter', 'dragover']) el.drop.addEventListener(t, (e) => { e.preventDefault(); el.drop.classList.add('over'); });
+  for (const t of ['dragleave', 'drop']) el.drop.addEventListener(t, () => el.drop.classList.remove('over'));
+  el.drop.addEventListener('drop', (e) => { e.preventDefault(); takeFiles([...e.dataTransfer.files]); });
+  // A file dropped anywhere else must not navigate away from the page.
+  window.addEventListener('dragover', (e) => e.preventDefault());
+  window.addEventListener('drop', (e) => e.preventDefault());
+
+  el.sample.addEventListener('click', async () => {
+    el.sample.disabled = true;
+    try {
+      const r = await fetch('sample/da2_a0.png');
+      if (!r.ok) throw new Error(`the sample panorama could not be loaded (HTTP ${r.status})`);
+      setPanorama('sample da2_a0.png', await r.arrayBuffer());
+    } catch (e) { status.show(e.message, 'SAMPLE'); status.state = 'error'; } finally { el.sample.disabled = false; }
+  });
+
+  function factsFromForm() {
+    const facts = {};
+    const multiple = $('f-multiple').value.trim();
+    if (multiple) facts.inputMultiple = Number(multiple);
+    const scale = $('f-scale').value.trim();
+    if (scale) facts.inputScale = Number(scale);
+    const mean = numbers($('f-mean').value, 3, 'mean');
+    if (mean) facts.inputMean = mean;
+    const std = numbers($('f-std').value, 3, 'std');
+    if (std) facts.inputStd = std;
+    const meaning = $('f-meaning').value;
+    if (meaning) facts.outputMeaning = meaning;
+    return Object.keys(facts).length ? facts : undefined;
+  }
+
+  return {
+    /**
+     * What the next run uses: { model: { bundled: true } | { name, bytes }, options } with the
+     * estimateDepth options of the form (the worker adds model, signal and onProgress).
+     * Throws a coded error when the form is not usable.
+     */
+    runSettings() {
+      const useFile = document.querySelector('input[name=model]:checked').value === 'file';
+      if (useFile && !store.modelFile) throw codedError('"My own ONNX file" is selected but no model file was chosen', 'NO_MODEL');
+      const options = { method: el.method.value, backend: el.backend.value };
+      const iterations = numbers(el.iterations.value, 3, 'Iterations per level (coarse, middle, full size; e.g. 300,150,30)', (x) => Number.isInteger(x) && x >= 1);
+      if (iterations) options.params = { iterations };
+      const facts = useFile ? factsFromForm() : undefined;
+      if (facts) options.facts = facts;
+      return { model: useFile ? { name: store.modelFile.name, bytes: store.modelFile.bytes } : { bundled: true }, options };
+    },
+  };
+}

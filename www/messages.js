@@ -1,0 +1,83 @@
+// The messages between the page (worker-client.js) and the engine worker (worker.js), defined
+// once. Both sides build every message with the constructors below and check every message
+// they receive with `checkMessage`, so a misspelt kind or a missing field fails where it is
+// made, not as a silent `undefined` on the other side.
+//
+// page → worker
+//   run       id, image (ArrayBuffer of the encoded panorama), model ({ bundled: true } or
+//             { name, bytes: ArrayBuffer }), options (estimateDepth options without model,
+//             signal, onProgress: the worker adds those)
+//   cancel    id
+//   export    id (of the request), kind (one of `ready.exports`)
+// worker → page
+//   ready     version, backendInfo ({ webgpu, reason } or null), exports ([{ kind, label }]:
+//             the npm core's EXPORT_FORMATS)
+//   fatal     message (the engine could not start)
+//   progress  id, stage, done, total, info: the engine's stages, plus LOAD_STAGE first
+//   result    id, the arrays and facts of RESULT_FIELDS
+//   error     id, code, message, fatal (the worker is unusable: the page restarts it)
+//   exported  id, kind, file, mime, bytes (Uint8Array)
+//   export-error  id, kind, message
+
+/** The worker's own first stage: getting the model (fetching and checking the bundled one). */
+export const LOAD_STAGE = 'load';
+
+/** What a result message carries (the depth statistics are computed in the worker). */
+export const RESULT_FIELDS = [
+  'id', 'width', 'height', 'backend', 'backendReason', 'method', 'invalidFacePixels', 'timings',
+  'scalesAligned', 'scalesFinal', 'workerMs', 'stats', 'statsBefore',
+  'depth', 'merged', 'aligned', 'normals', 'confidence', 'rgba',
+];
+
+const FIELDS = {
+  // page → worker
+  run: ['id', 'image', 'model', 'options'],
+  cancel: ['id'],
+  export: ['id', 'kind'],
+  // worker → page
+  ready: ['version', 'backendInfo', 'exports'],
+  fatal: ['message'],
+  progress: ['id', 'stage', 'done', 'total', 'info'],
+  result: RESULT_FIELDS,
+  error: ['id', 'code', 'message', 'fatal'],
+  exported: ['id', 'kind', 'file', 'mime', 'bytes'],
+  'export-error': ['id', 'kind', 'message'],
+};
+const TO_WORKER = ['run', 'cancel', 'export'];
+const FROM_WORKER = ['ready', 'fatal', 'progress', 'result', 'error', 'exported', 'export-error'];
+
+/** Throws unless `msg` is a message of one of `types` with exactly its fields. */
+export function checkMessage(msg, types) {
+  const type = msg?.type;
+  if (!types.includes(type)) throw new Error(`unknown message kind '${type}' (known here: ${types.join(', ')})`);
+  const want = FIELDS[type];
+  const keys = Object.keys(msg).filter((k) => k !== 'type');
+  const missing = want.filter((k) => !keys.includes(k));
+  const extra = keys.filter((k) => !want.includes(k));
+  if (missing.length || extra.length) {
+    throw new Error(`message '${type}': ${missing.length ? `missing ${missing.join(', ')}` : ''}${missing.length && extra.length ? '; ' : ''}${extra.length ? `unknown ${extra.join(', ')}` : ''}`);
+  }
+  return msg;
+}
+
+const make = (type) => (fields) => checkMessage({ type, ...fields }, [type]);
+
+/** Messages the page sends. */
+export const toWorker = Object.freeze({
+  run: make('run'),
+  cancel: make('cancel'),
+  export: make('export'),
+  kinds: TO_WORKER,
+});
+
+/** Messages the worker sends. */
+export const fromWorker = Object.freeze({
+  ready: make('ready'),
+  fatal: make('fatal'),
+  progress: make('progress'),
+  result: make('result'),
+  error: make('error'),
+  exported: make('exported'),
+  exportError: make('export-error'),
+  kinds: FROM_WORKER,
+});

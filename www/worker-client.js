@@ -1,0 +1,91 @@
+// The page's side of the engine worker (worker.js): starts it, restarts it when it dies, sends
+// the messages of messages.js and routes the replies to the handlers given at creation.
+// Exports are request/response: `exportFile(kind)` resolves with { bytes, file, mime }.
+import { checkMessage, fromWorker, toWorker } from './messages.js';
+
+export class EngineClient {
+  /**
+   * handlers: ready(msg), fatal(text), progress(msg), result(msg), error(msg),
+   * crashed(text) (the worker died mid-run; it has been restarted).
+   */
+  constructor(handlers) {
+    this.handlers = handlers;
+    this.worker = null;
+    this.ready = false;
+    this.exports = new Map(); // request id → { resolve, reject }
+    this.exportId = 0;
+  }
+
+  start() {
+    this.ready = false;
+    const worker = new Worker(new URL('./worker.js', import.meta.url), { type: 'module' });
+    this.worker = worker;
+    worker.onmessage = (ev) => this.receive(ev.data);
+    worker.onerror = (ev) => {
+      ev.preventDefault?.();
+      if (!this.ready) {
+        // The worker could not even start (its script or the engine failed to load):
+        // restarting would fail the same way.
+        this.handlers.fatal(`The engine could not be loaded (${ev.message || 'worker script error'}).`);
+        return;
+      }
+      this.restart();
+      this.handlers.crashed(`The engine stopped (${ev.message || 'worker error'}); it has been restarted, try again.`);
+    };
+  }
+
+  restart() {
+    this.worker?.terminate();
+    for (const { reject } of this.exports.values()) reject(new Error('the engine restarted'));
+    this.exports.clear();
+    this.start();
+  }
+
+  receive(data) {
+    const m = checkMessage(data, fromWorker.kinds);
+    switch (m.type) {
+      case 'ready':
+        this.ready = true;
+        this.handlers.ready(m);
+        break;
+      case 'fatal':
+        this.handlers.fatal(m.message);
+        break;
+      case 'progress':
+        this.handlers.progress(m);
+        break;
+      case 'result':
+        this.handlers.result(m);
+        break;
+      case 'error':
+        if (m.fatal) this.restart();
+        this.handlers.error(m);
+        break;
+      case 'exported':
+      case 'export-error': {
+        const p = this.exports.get(m.id);
+        this.exports.delete(m.id);
+        if (p) m.type === 'exported' ? p.resolve({ bytes: m.bytes, file: m.file, mime: m.mime }) : p.reject(new Error(m.message));
+        break;
+      }
+    }
+  }
+
+  /** Starts run `id`; the image and model bytes are copied (the page keeps them for the next try). */
+  run(id, image, model, options) {
+    this.worker.postMessage(toWorker.run({ id, image, model, options }));
+  }
+
+  cancel(id) {
+    this.worker.postMessage(toWorker.cancel({ id }));
+  }
+
+  /** The file of export `kind` for the last result: Promise<{ bytes, file, mime }>. */
+  exportFile(kind) {
+    const id = ++this.exportId;
+    return new Promise((resolve, reject) => {
+      this.exports.set(id, { resolve, reject });
+      this.worker.postMessage(toWorker.export({ id, kind }));
+    });
+  }
+}
