@@ -570,7 +570,9 @@ export function exportAs(result, kind) {
 function exporter(kind) {
   const { name } = EXPORT_FORMATS.find((f) => f.kind === kind);
   return (result, options) => {
-    checkOptions(name, options, []);
+    // They take no options: an object there is refused like any unknown option (a number is
+    // not looked at, so that results.map(toPLY) keeps working).
+    if (typeof options === 'object' && options !== null) checkOptions(name, options, []);
     return exportAs(result, kind);
   };
 }

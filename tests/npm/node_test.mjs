@@ -338,6 +338,7 @@ await refusesKey('refineFaces', (onProgress) => refineFaces(room, cube, undefine
 for (const [name, fn] of Object.entries({ toPLY, toGLB, toPNG16, toEXR, toNormalsPNG })) {
   await refusesKey(name, () => fn(refinedOpt, { binary: false }), 'binary');
   assert.ok(fn(refinedOpt, undefined).length > 100, `${name}(result, undefined) still works`);
+  assert.ok([refinedOpt].map(fn)[0].length > 100, `results.map(${name}) still works (the index is no options object)`);
 }
 ok('every public function with options refuses a misspelt key with BAD_OPTION that names it');
 await rejects(refineFaces(room, cube, [new Float32Array(3)]), 'BAD_OPTION', 'refineFaces with 1 normal face');
