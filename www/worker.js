@@ -10,8 +10,10 @@ import { LOAD_STAGE, checkMessage, fromWorker, toWorker } from './messages.js';
 /** The model the site ships (scripts/www_build.sh), checked against the manifest's sha256. */
 const BUNDLED_MODEL = { id: 'fastdepth', url: new URL('./models/fastdepth.onnx', import.meta.url) };
 
-let kept = null; // the result of the last successful run (its wasm memory serves the exports)
-let current = null; // { id, controller } of the run in progress
+const state = {
+  kept: null, // the result of the last successful run (its wasm memory serves the exports)
+  current: null, // { id, controller } of the run in progress
+};
 
 const post = (msg, transfer = []) => self.postMessage(msg, transfer);
 
@@ -83,19 +85,19 @@ async function run({ id, image, model, options }, controller) {
       confidence: r.confidence,
       rgba: r.rgba,
     });
-    kept?.free();
-    kept = r;
+    state.kept?.free();
+    state.kept = r;
     // The arrays are the core's copies: hand them over (the worker keeps only the wasm side).
     post(msg, [msg.depth, msg.merged, msg.aligned, msg.normals, msg.confidence, msg.rgba].map((a) => a.buffer));
   } finally {
-    if (current?.id === id) current = null;
+    if (state.current?.id === id) state.current = null;
   }
 }
 
 function exportFile({ id, kind }) {
   try {
-    if (!kept) throw new Error('there is no result to export yet');
-    const bytes = exportAs(kept, kind);
+    if (!state.kept) throw new Error('there is no result to export yet');
+    const bytes = exportAs(state.kept, kind);
     const { file, mime } = EXPORT_FORMATS.find((f) => f.kind === kind);
     post(fromWorker.exported({ id, kind, file, mime, bytes }), [bytes.buffer]);
   } catch (e) {
@@ -106,12 +108,12 @@ function exportFile({ id, kind }) {
 self.onmessage = (ev) => {
   const msg = checkMessage(ev.data, toWorker.kinds);
   if (msg.type === 'cancel') {
-    if (current?.id === msg.id) current.controller.abort(new Error('cancelled on the page'));
+    if (state.current?.id === msg.id) state.current.controller.abort(new Error('cancelled on the page'));
   } else if (msg.type === 'export') {
     exportFile(msg);
   } else if (msg.type === 'run') {
     const controller = new AbortController(); // before anything is awaited: a cancel may follow at once
-    current = { id: msg.id, controller };
+    state.current = { id: msg.id, controller };
     run(msg, controller).catch((e) => {
       // A wasm trap (the core reports it as INTERNAL with the RuntimeError as its cause) leaves
       // the instance unusable: the page re-creates the worker. Coded errors stay recoverable.

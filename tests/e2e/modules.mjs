@@ -52,6 +52,11 @@ for (const [f, src] of Object.entries(source)) {
   const lines = src.split('\n').length;
   assert.ok(lines <= 400, `${f} has ${lines} lines (at most 400)`);
 }
+for (const [f, src] of Object.entries(source)) {
+  const globals = [...src.matchAll(/^(?:let|var)\s+([\w$]+)/gm)].map((m) => m[1]);
+  assert.deepEqual(globals, [], `${f} has mutable module-level state (${globals.join(', ')}): keep it in an object that is passed around`);
+}
+ok('no mutable module-level variables (state lives in objects passed around)');
 ok(`every module ≤ 400 lines (largest: ${Object.entries(source).map(([f, s]) => [f, s.split('\n').length]).sort((a, b) => b[1] - a[1]).slice(0, 3).map(([f, n]) => `${f} ${n}`).join(', ')})`);
 
 // ---- one JS core: what the npm core does is not written again here

@@ -223,6 +223,12 @@ async function runMode(mode) {
       figures[`wasmTransfer_${enc}`] = r.bytes;
     }
     figures.wasmBytes = wasm.bytes;
+    // The page runs on the npm package's JS core, shipped unchanged in the site's pkg/.
+    for (const f of ['core.js', 'index.js']) {
+      const shipped = fs.readFileSync(path.join(SITE, 'pkg', f));
+      const source = fs.readFileSync(new URL(`../../npm/${f}`, import.meta.url));
+      check(shipped.equals(source), `the site serves npm/${f} unchanged as pkg/${f}`);
+    }
     const js = await httpHead(new URL('worker.js', URL_BASE).href);
     check(/^text\/javascript/.test(js.headers['content-type']), '.js is served as text/javascript', js.headers['content-type']);
 
