@@ -5,8 +5,12 @@
 // The points are computed here, once, in JS: every ERP pixel (u, v) with a usable depth d is the
 // point d · S(u, v), METHOD.md §1 (θ = (u + 0.5)/W·2π − π, φ = π/2 − (v + 0.5)/H·π), in the
 // exports' right-handed y-up frame: (x, y, z) → (x, y, −z), so the panorama's centre column
-// looks down −z. A pixel without depth is the origin, which the shaders drop. The shaders only
-// project, size and colour points; the ERP convention is written nowhere else in www/.
+// looks down −z; its fourth number is the width the pixel covers there, d · 2π / W metres (0: no
+// depth, not drawn). The shaders only project, size and colour points; the ERP convention is
+// written nowhere else in www/.
+
+/** Floats per point: x, y, z (m, viewer frame) and the pixel's width at that depth (m; 0 = none). */
+export const POINT_FLOATS = 4;
 
 const rayCache = new Map();
 
@@ -40,17 +44,20 @@ export function erpRays(width, height) {
 }
 
 /**
- * The point of every pixel: depth (radial metres, W×H) times its ray, into `out` (3 floats per
- * pixel). Depth that is not finite and positive gives the origin (not drawn).
+ * The point of every pixel (POINT_FLOATS each) into `out`: depth (radial metres, W×H) times its
+ * ray, and the width d · 2π / W the pixel covers there. Depth that is not finite and positive
+ * gives zeros (not drawn).
  */
-export function pointsFromDepth(width, height, depth, out = new Float32Array(width * height * 3)) {
+export function pointsFromDepth(width, height, depth, out = new Float32Array(width * height * POINT_FLOATS)) {
   const rays = erpRays(width, height);
-  for (let i = 0, j = 0; i < width * height; i++, j += 3) {
+  const pixelAngle = (2 * Math.PI) / width;
+  for (let i = 0, r = 0, j = 0; i < width * height; i++, r += 3, j += POINT_FLOATS) {
     const d = depth[i];
     const k = d > 0 && d < Infinity ? d : 0;
-    out[j] = rays[j] * k;
-    out[j + 1] = rays[j + 1] * k;
-    out[j + 2] = rays[j + 2] * k;
+    out[j] = rays[r] * k;
+    out[j + 1] = rays[r + 1] * k;
+    out[j + 2] = rays[r + 2] * k;
+    out[j + 3] = k * pixelAngle;
   }
   return out;
 }
@@ -108,9 +115,6 @@ export class ViewerBase {
   }
 
   get points() { return this.width * this.height; }
-
-  /** The angle one ERP pixel spans (rad): a point is drawn at least that wide. */
-  get pixelAngle() { return this.width ? (2 * Math.PI) / this.width : 0; }
 
   resetView() {
     this.yaw = 0;

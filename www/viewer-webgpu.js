@@ -4,7 +4,7 @@
 // pixel's footprint on screen, so surfaces close up without holes. The points come from
 // viewer-base.js, like WebGL2's.
 import { lutRgba } from './colormap.js';
-import { CLEAR_RGB, ViewerBase } from './viewer-base.js';
+import { CLEAR_RGB, POINT_FLOATS, ViewerBase } from './viewer-base.js';
 
 const WGSL = /* wgsl */ `
 struct U {
@@ -16,22 +16,22 @@ struct U {
   pointSize: f32,
   focalPx: f32,
   cutY: f32,
-  pixelAngle: f32,   // the angle one ERP pixel spans (2π / W)
 };
 @group(0) @binding(0) var<uniform> u: U;
 @group(0) @binding(1) var mapTex: texture_2d<f32>;
 
 struct VOut { @builtin(position) pos: vec4f, @location(0) colour: vec3f };
 
-@vertex fn vs(@builtin(vertex_index) vi: u32, @location(0) point: vec3f, @location(1) photo: vec4f) -> VOut {
+// point: xyz in metres, w the width the ERP pixel covers there (0: no depth), from viewer-base.js
+@vertex fn vs(@builtin(vertex_index) vi: u32, @location(0) point: vec4f, @location(1) photo: vec4f) -> VOut {
   var o: VOut;
   o.pos = vec4f(2.0, 2.0, 2.0, 1.0); // outside the clip volume: dropped
   o.colour = vec3f(0.0);
-  let d = length(point); // the origin = no depth (viewer-base.js)
-  if (d == 0.0 || point.y > u.cutY) { return o; }
-  let clip = u.viewProj * vec4f(point, 1.0);
+  let p = point.xyz;
+  if (point.w == 0.0 || p.y > u.cutY) { return o; }
+  let clip = u.viewProj * vec4f(p, 1.0);
   let w = max(clip.w, 1e-3);
-  let footprint = u.focalPx * d * u.pixelAngle * length(point - u.eye.xyz) / (w * w) * 1.3;
+  let footprint = u.focalPx * point.w * length(p - u.eye.xyz) / (w * w) * 1.3;
   let sizePx = clamp(max(u.pointSize, footprint), 1.0, 12.0);
   var corners = array<vec2f, 6>(vec2f(-1.0, -1.0), vec2f(1.0, -1.0), vec2f(-1.0, 1.0),
                                 vec2f(-1.0, 1.0), vec2f(1.0, -1.0), vec2f(1.0, 1.0));
@@ -39,7 +39,7 @@ struct VOut { @builtin(position) pos: vec4f, @location(0) colour: vec3f };
   if (u.mode == 0u) {
     o.colour = photo.rgb;
   } else {
-    let t = clamp((d - u.range.x) / max(u.range.y - u.range.x, 1e-6), 0.0, 1.0);
+    let t = clamp((length(p) - u.range.x) / max(u.range.y - u.range.x, 1e-6), 0.0, 1.0);
     o.colour = textureLoad(mapTex, vec2u(u32(t * 255.0 + 0.5), 0u), 0).rgb;
   }
   return o;
@@ -47,7 +47,7 @@ struct VOut { @builtin(position) pos: vec4f, @location(0) colour: vec3f };
 
 @fragment fn fs(i: VOut) -> @location(0) vec4f { return vec4f(i.colour, 1.0); }
 `;
-const UNIFORM_BYTES = 128; // struct U above, padded to 16
+const UNIFORM_BYTES = 112; // struct U above (a multiple of 16)
 
 export class WebGPUViewer extends ViewerBase {
   /**
@@ -59,13 +59,20 @@ export class WebGPUViewer extends ViewerBase {
     const adapter = await navigator.gpu.requestAdapter({ powerPreference: 'high-performance' });
     if (!adapter) return null;
     const device = await adapter.requestDevice();
+    // A shader or pipeline the device refuses is only a console warning in WebGPU: catch it.
+    device.pushErrorScope('validation');
     const v = new WebGPUViewer(canvas, device, offscreen);
     v.adapter = adapter;
     v.draw();
     // Can this canvas present WebGPU? Read the first frame back through a 2D canvas in the same
     // task (the clear colour must be there). Headless SwiftShader renders but cannot present; its
     // error arrives later, or not at all on a loaded machine, so an error alone is no proof.
-    if (!offscreen && !v.presents()) throw new Error('the canvas does not show what WebGPU draws');
+    if (!offscreen && !v.presents()) {
+      device.popErrorScope().catch(() => {}); // (a canvas that cannot present may drop the instance)
+      throw new Error('the canvas does not show what WebGPU draws');
+    }
+    const invalid = await device.popErrorScope();
+    if (invalid) throw new Error(`the renderer is invalid: ${invalid.message}`);
     await v.finish();
     if (v.lost) throw new Error(`the device was lost on the first frame (${v.lost})`);
     return v;
@@ -96,7 +103,7 @@ export class WebGPUViewer extends ViewerBase {
     const perInstance = (shaderLocation, format, arrayStride) => ({ arrayStride, stepMode: 'instance', attributes: [{ shaderLocation, offset: 0, format }] });
     this.pipeline = device.createRenderPipeline({
       layout: device.createPipelineLayout({ bindGroupLayouts: [this.layout] }),
-      vertex: { module, entryPoint: 'vs', buffers: [perInstance(0, 'float32x3', 12), perInstance(1, 'unorm8x4', 4)] },
+      vertex: { module, entryPoint: 'vs', buffers: [perInstance(0, `float32x${POINT_FLOATS}`, POINT_FLOATS * 4), perInstance(1, 'unorm8x4', 4)] },
       fragment: { module, entryPoint: 'fs', targets: [{ format: this.format }] },
       primitive: { topology: 'triangle-list' },
       depthStencil: { format: 'depth24plus', depthWriteEnabled: true, depthCompare: 'less' },
@@ -160,7 +167,7 @@ export class WebGPUViewer extends ViewerBase {
       f[20] = this.range[0]; f[21] = this.range[1];
       f[22] = cw; f[23] = ch;
       u[24] = this.mode;
-      f[25] = this.pointSize * this.dpr; f[26] = focal; f[27] = this.cutY(); f[28] = this.pixelAngle;
+      f[25] = this.pointSize * this.dpr; f[26] = focal; f[27] = this.cutY();
       d.queue.writeBuffer(this.uniforms, 0, buf);
       pass.setPipeline(this.pipeline);
       pass.setBindGroup(0, this.bindGroup);

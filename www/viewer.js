@@ -5,41 +5,40 @@
 // otherwise. Both renderers extend ViewerBase, so they share the cameras ('orbit' around the
 // camera centre from outside, 'look' from the camera centre) and the controls.
 import { lutRgba } from './colormap.js';
-import { CLEAR_RGB, ViewerBase } from './viewer-base.js';
+import { CLEAR_RGB, POINT_FLOATS, ViewerBase } from './viewer-base.js';
 
 const VS = `#version 300 es
 precision highp float;
-in vec3 aPoint;          // the pixel's point (viewer-base.js); the origin = no depth
+in vec4 aPoint;          // the pixel's point (xyz, m) and its width there (w, m; 0 = no depth): viewer-base.js
 in vec4 aColour;         // the pixel's photo colour
 uniform lowp sampler2D uMap;
 uniform mat4 uViewProj;
 uniform float uPointSize;
 uniform float uFocalPx;  // focal length in pixels (canvas height / (2 tan(fov / 2)))
-uniform float uPixelAngle; // the angle one ERP pixel spans (2π / W)
 uniform vec3 uEye;       // camera position
 uniform float uCutY;     // points above this height are not drawn (the dollhouse cut of the orbit view)
 uniform int uMode;      // 0 photo, 1 depth colour map
 uniform vec2 uRange;    // colour-map range in metres
 out vec3 vColour;
 void main() {
-  float d = length(aPoint);
-  if (d == 0.0 || aPoint.y > uCutY) {
+  vec3 p = aPoint.xyz;
+  if (aPoint.w == 0.0 || p.y > uCutY) {
     gl_Position = vec4(2.0, 2.0, 2.0, 1.0); // outside the clip volume: dropped
     gl_PointSize = 0.0;
     vColour = vec3(0.0);
     return;
   }
-  gl_Position = uViewProj * vec4(aPoint, 1.0);
-  // A point stands for one ERP pixel: s = d · uPixelAngle metres wide. Draw it at least as large
-  // as that on screen (f · s · r / w², r its distance, w its view depth: the off-axis stretch of
-  // a perspective image) so surfaces close up without holes, and at least uPointSize pixels.
+  gl_Position = uViewProj * vec4(p, 1.0);
+  // A point stands for one ERP pixel, aPoint.w metres wide. Draw it at least as large as that on
+  // screen (f · s · r / w², r its distance, w its view depth: the off-axis stretch of a
+  // perspective image) so surfaces close up without holes, and at least uPointSize pixels.
   float w = max(gl_Position.w, 1e-3);
-  float footprint = uFocalPx * d * uPixelAngle * length(aPoint - uEye) / (w * w) * 1.3;
+  float footprint = uFocalPx * aPoint.w * length(p - uEye) / (w * w) * 1.3;
   gl_PointSize = clamp(max(uPointSize, footprint), 1.0, 12.0);
   if (uMode == 0) {
     vColour = aColour.rgb;
   } else {
-    float t = clamp((d - uRange.x) / max(uRange.y - uRange.x, 1e-6), 0.0, 1.0);
+    float t = clamp((length(p) - uRange.x) / max(uRange.y - uRange.x, 1e-6), 0.0, 1.0);
     vColour = texelFetch(uMap, ivec2(int(t * 255.0 + 0.5), 0), 0).rgb;
   }
 }`;
@@ -74,7 +73,7 @@ export class WebGL2Viewer extends ViewerBase {
     if (!gl.getProgramParameter(prog, gl.LINK_STATUS)) throw new Error(`program: ${gl.getProgramInfoLog(prog)}`);
     this.prog = prog;
     this.loc = {};
-    for (const n of ['uMap', 'uViewProj', 'uPointSize', 'uFocalPx', 'uPixelAngle', 'uEye', 'uCutY', 'uMode', 'uRange']) this.loc[n] = gl.getUniformLocation(prog, n);
+    for (const n of ['uMap', 'uViewProj', 'uPointSize', 'uFocalPx', 'uEye', 'uCutY', 'uMode', 'uRange']) this.loc[n] = gl.getUniformLocation(prog, n);
     this.vao = gl.createVertexArray();
     gl.bindVertexArray(this.vao);
     const attribute = (name, size, type, normalised) => {
@@ -85,7 +84,7 @@ export class WebGL2Viewer extends ViewerBase {
       gl.vertexAttribPointer(at, size, type, normalised, 0, 0);
       return buffer;
     };
-    this.pointsBuf = attribute('aPoint', 3, gl.FLOAT, false);
+    this.pointsBuf = attribute('aPoint', POINT_FLOATS, gl.FLOAT, false);
     this.coloursBuf = attribute('aColour', 4, gl.UNSIGNED_BYTE, true);
     gl.bindVertexArray(null);
     this.texMap = gl.createTexture();
@@ -128,7 +127,6 @@ export class WebGL2Viewer extends ViewerBase {
     gl.activeTexture(gl.TEXTURE0); gl.bindTexture(gl.TEXTURE_2D, this.texMap); gl.uniform1i(this.loc.uMap, 0);
     gl.uniformMatrix4fv(this.loc.uViewProj, false, this.viewProj());
     gl.uniform1f(this.loc.uPointSize, this.pointSize * this.dpr);
-    gl.uniform1f(this.loc.uPixelAngle, this.pixelAngle);
     gl.uniform3fv(this.loc.uEye, this.eye());
     gl.uniform1f(this.loc.uCutY, this.cutY());
     gl.uniform1f(this.loc.uFocalPx, focal);

@@ -4,7 +4,8 @@
 //   - the page does not re-implement the npm core: no wasm-bindgen import, no sha256, no
 //     MessageChannel yield, no raw RefineOutput method calls outside the core;
 //   - messages.js refuses unknown kinds, missing and unknown fields;
-//   - viewer-base.js puts ERP pixels where METHOD.md §1 says (in the viewer's y-up, −z frame).
+//   - viewer-base.js puts ERP pixels where METHOD.md §1 says (in the viewer's y-up, −z frame);
+//   - no mutable module-level variables.
 //   node modules.mjs [--www ../../www]
 import fs from 'node:fs';
 import path from 'node:path';
@@ -88,14 +89,15 @@ for (const k of toWorker.kinds) assert.ok(source['worker.js'].includes(`'${k}'`)
 ok('each message kind has its handler on the receiving side');
 
 // ---- the points (viewer-base.js has no DOM at import time)
-const { erpRays, pointsFromDepth } = await import(pathToFileURL(path.join(WWW, 'viewer-base.js')).href);
+const { erpRays, pointsFromDepth, POINT_FLOATS: N } = await import(pathToFileURL(path.join(WWW, 'viewer-base.js')).href);
 {
   const W = 256, H = 128;
   const depth = new Float32Array(W * H).fill(2);
   depth[0] = NaN; depth[1] = -1; depth[2] = 0; depth[3] = Infinity;
   const p = pointsFromDepth(W, H, depth);
-  for (let i = 0; i < 4; i++) assert.deepEqual([...p.subarray(3 * i, 3 * i + 3)].map(Math.abs), [0, 0, 0], `pixel ${i} without depth is the origin`);
-  const at = (u, v) => [...p.subarray(3 * (v * W + u), 3 * (v * W + u) + 3)];
+  assert.equal(p.length, W * H * N);
+  for (let i = 0; i < 4; i++) assert.deepEqual([...p.subarray(N * i, N * i + N)].map(Math.abs), Array(N).fill(0), `pixel ${i} without depth is all zeros (not drawn)`);
+  const at = (u, v) => [...p.subarray(N * (v * W + u), N * (v * W + u) + 3)];
   const close = (a, b, what) => a.forEach((x, i) => assert.ok(Math.abs(x - b[i]) < 0.06, `${what}: ${a} vs ${b}`));
   // θ = (u + 0.5)/W·2π − π: the column right of the centre looks (almost) down −z, a quarter turn right is +x.
   close(at(W / 2, H / 2), [0, 0, -2], 'the panorama centre is along −z');
@@ -104,8 +106,11 @@ const { erpRays, pointsFromDepth } = await import(pathToFileURL(path.join(WWW, '
   close(at(5, 0), [0, 2, 0], 'the top row looks up');
   const rays = erpRays(W, H);
   for (let i = 0; i < W * H; i++) assert.ok(Math.abs(Math.hypot(rays[3 * i], rays[3 * i + 1], rays[3 * i + 2]) - 1) < 1e-6);
-  for (let i = 4; i < W * H; i++) assert.ok(Math.abs(Math.hypot(p[3 * i], p[3 * i + 1], p[3 * i + 2]) - 2) < 1e-5, 'a point is its depth away');
+  for (let i = 4; i < W * H; i++) {
+    assert.ok(Math.abs(Math.hypot(p[N * i], p[N * i + 1], p[N * i + 2]) - 2) < 1e-5, 'a point is its depth away');
+    assert.ok(Math.abs(p[N * i + 3] - (2 * 2 * Math.PI) / W) < 1e-6, 'the fourth number is the pixel width d·2π/W');
+  }
 }
-ok('viewer-base.js: ERP pixel + depth → point (METHOD.md §1, right-handed y-up), no depth → the origin');
+ok('viewer-base.js: ERP pixel + depth → point and pixel width (METHOD.md §1, right-handed y-up), no depth → zeros');
 
 console.log(`${checks} module checks passed`);
