@@ -146,12 +146,14 @@ export interface ModelFacts {
  * is never silently ignored.
  */
 export interface CommonOptions {
+  /** naive merge, seam alignment, or alignment + optimisation: default 'rpg360' */
   method?: Method;
   /** cube face size in pixels (default: panorama width / 4) */
   faceSize?: number;
+  /** WebGPU when there is a usable adapter, else the CPU: default 'auto' */
   backend?: Backend;
   params?: SolverParams;
-  /** refuse panoramas with more pixels (default 4096 × 2048) */
+  /** refuse panoramas with more pixels (default 8388608 = 4096 × 2048) */
   maxPixels?: number;
   onProgress?: ProgressCallback;
   /**
