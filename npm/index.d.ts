@@ -35,7 +35,7 @@ export type ErrorCode =
   /** `backend: 'webgpu'` was asked for and there is no usable adapter */
   | 'GPU_UNAVAILABLE'
   | 'SOLVE_FAILED'
-  /** a bug; the message says more */
+  /** a bug, which the message describes */
   | 'INTERNAL'
   /** `version()` or `synthRoom()` before `init()` resolved */
   | 'NOT_INITIALISED'
