@@ -28,13 +28,14 @@ export type ErrorCode =
   | 'BAD_MODEL'
   /** the model produced NaN, ∞ or negative depth */
   | 'MODEL_OUTPUT'
+  /** a bad option value, or an option key the function does not know (the message names it and lists the known ones) */
   | 'BAD_OPTION'
   /** the AbortSignal was aborted (the error's `name` is then 'AbortError') */
   | 'CANCELLED'
   /** `backend: 'webgpu'` was asked for and there is no usable adapter */
   | 'GPU_UNAVAILABLE'
   | 'SOLVE_FAILED'
-  /** a bug; the message says more */
+  /** a bug, which the message describes */
   | 'INTERNAL'
   /** `version()` or `synthRoom()` before `init()` resolved */
   | 'NOT_INITIALISED'
@@ -87,7 +88,11 @@ export type ModelId = 'fastdepth' | (string & {});
 export type Method = 'naive' | 'seam' | 'rpg360';
 export type Backend = 'auto' | 'webgpu' | 'cpu';
 
-export type Stage = 'decode' | 'split' | 'inference' | 'prepare' | 'align' | 'solve' | 'done';
+/**
+ * The stages, in the order they run: `model` loads the model and opens the solver backend;
+ * refineFaces reports from `prepare` on.
+ */
+export type Stage = 'decode' | 'model' | 'split' | 'inference' | 'prepare' | 'align' | 'solve' | 'done';
 
 /** Extra progress details (an empty object except in `solve`: the level and the current loss). */
 export interface ProgressInfo {
@@ -135,13 +140,20 @@ export interface ModelFacts {
   outputMeaning?: 'metric_depth' | 'relative_depth' | 'disparity';
 }
 
+/**
+ * Options common to estimateDepth and refineFaces. Every function of this package refuses an
+ * option key it does not know (RPG360Error 'BAD_OPTION' naming the key), so a misspelt option
+ * is never silently ignored.
+ */
 export interface CommonOptions {
+  /** naive merge, seam alignment, or alignment + optimisation: default 'rpg360' */
   method?: Method;
   /** cube face size in pixels (default: panorama width / 4) */
   faceSize?: number;
+  /** WebGPU when there is a usable adapter, else the CPU: default 'auto' */
   backend?: Backend;
   params?: SolverParams;
-  /** refuse panoramas with more pixels (default 4096 × 2048) */
+  /** refuse panoramas with more pixels (default 8388608 = 4096 × 2048) */
   maxPixels?: number;
   onProgress?: ProgressCallback;
   /**
@@ -166,6 +178,7 @@ export type RefineOptions = CommonOptions;
 /** Seconds per stage. */
 export interface Timings {
   decode?: number;
+  model?: number;
   split?: number;
   inference?: number;
   prepare?: number;
