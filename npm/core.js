@@ -60,7 +60,7 @@ const COMMON_OPTIONS = ['method', 'faceSize', 'backend', 'params', 'maxPixels', 
 /** The option keys of estimateDepth (EstimateOptions in index.d.ts). */
 export const ESTIMATE_OPTIONS = [...COMMON_OPTIONS, 'model', 'modelUrl', 'fetch', 'facts'];
 /** The option keys of refineFaces (RefineOptions in index.d.ts). */
-export const REFINE_OPTIONS = COMMON_OPTIONS;
+export const REFINE_OPTIONS = [...COMMON_OPTIONS, 'faceKind'];
 /** The option keys of loadModel. */
 export const LOAD_MODEL_OPTIONS = ['url', 'signal', 'fetch'];
 
@@ -481,7 +481,7 @@ function makeResult(out) {
 
 function rawOptions(options) {
   const o = {};
-  for (const k of ['method', 'faceSize', 'backend', 'params', 'facts', 'maxPixels']) {
+  for (const k of ['method', 'faceSize', 'backend', 'params', 'facts', 'maxPixels', 'faceKind']) {
     if (options[k] !== undefined) o[k] = options[k];
   }
   return o;

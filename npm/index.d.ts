@@ -124,6 +124,14 @@ export interface SolverParams {
   wPlanar?: number;
   wDepth?: number;
   wNormal?: number;
+  /** depth step per unit of learning rate (metres) */
+  depthLrM?: number;
+  normalLr?: number;
+  scaleLr?: number;
+  /**
+   * camera height above the floor (metres): anchors the metric scale (for relative and
+   * disparity faces 1.6 m is assumed without it)
+   */
   cameraHeightM?: number;
 }
 
@@ -173,7 +181,16 @@ export interface EstimateOptions extends CommonOptions {
   facts?: ModelFacts;
 }
 
-export type RefineOptions = CommonOptions;
+/** What refineFaces' depth faces hold: z-depth in metres, or a model's raw relative depth or disparity. */
+export type FaceKind = 'metric' | 'relative' | 'disparity';
+
+export interface RefineOptions extends CommonOptions {
+  /**
+   * 'relative' and 'disparity' faces are aligned per face (scale and shift) and put in metres by
+   * `params.cameraHeightM` (1.6 m assumed without it): default 'metric'
+   */
+  faceKind?: FaceKind;
+}
 
 /** Seconds per stage. */
 export interface Timings {

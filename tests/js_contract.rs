@@ -78,8 +78,18 @@ fn option_keys_and_defaults_match_the_types() {
     assert_eq!(interface_keys(&dts, "SolverParams"), params, "SolverParams differs from what the wasm module reads");
     let common = interface_keys(&dts, "CommonOptions");
     let estimate = interface_keys(&dts, "EstimateOptions");
+    let refine = interface_keys(&dts, "RefineOptions");
     for key in field_names::<OptionsJs>() {
-        assert!(common.contains(*key) || estimate.contains(*key), "options.{key} is not in index.d.ts");
+        assert!(
+            common.contains(*key) || estimate.contains(*key) || refine.contains(*key),
+            "options.{key} is not in index.d.ts"
+        );
+    }
+    // The npm core passes each of them through to the module.
+    let core = read("npm/core.js");
+    let passed = quoted_after(&core, "function rawOptions(options) {", "return o;");
+    for key in field_names::<OptionsJs>() {
+        assert!(passed.contains(*key), "npm/core.js rawOptions does not pass options.{key} to the module");
     }
     // The documented defaults are the ones the module applies.
     for (key, default) in [("method", DEFAULT_METHOD.to_string()), ("backend", DEFAULT_BACKEND.to_string())] {
