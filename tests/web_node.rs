@@ -408,4 +408,24 @@ async fn refine_faces_with_takes_own_predictions() {
     let (code, msg) = code_and_message(e);
     assert_eq!(code, "BAD_OPTION");
     assert!(msg.contains("exactly 6 faces"), "{msg}");
+
+    // A disparity model's raw faces with faceKind: aligned per face, then depth.
+    let (raw, _) = rpg360::synth::faces_of_kind(&faces.z_depth_m, rpg360::optim::affine::FaceKind::Disparity, 3);
+    let disparity: Vec<js_sys::Float32Array> =
+        (0..6).map(|c| js_sys::Float32Array::from(raw[c].pixels.as_slice())).collect();
+    let options = obj(&[("method", "seam".into()), ("faceKind", "disparity".into())]);
+    let out = refine_faces_with(bytes(&png), disparity.clone(), None, options, None).await.unwrap();
+    let m = evaluate_depth(out.depth_m(), erp.radial_depth_m.pixels.clone(), 128, JsValue::UNDEFINED).unwrap();
+    let abs_rel = js_sys::Reflect::get(&m, &"abs_rel".into()).unwrap().as_f64().unwrap();
+    assert!(abs_rel < 0.1, "disparity faces: AbsRel {abs_rel}");
+    let options = obj(&[("faceKind", "inverse".into())]);
+    let (code, msg) =
+        code_and_message(refine_faces_with(bytes(&png), disparity, None, options, None).await.unwrap_err());
+    assert_eq!(code, "BAD_OPTION");
+    assert!(msg.contains("faceKind") && msg.contains("disparity"), "{msg}");
+    // A misspelt option is named.
+    let options = obj(&[("methd", "seam".into())]);
+    let (code, msg) = code_and_message(refine_faces_with(bytes(&png), depth, None, options, None).await.unwrap_err());
+    assert_eq!(code, "BAD_OPTION");
+    assert!(msg.contains("methd"), "{msg}");
 }

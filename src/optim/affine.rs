@@ -11,9 +11,9 @@
 //! 2. **The global shift from the geometry.** A wrong shift of x bends space: with relative depth
 //!    planes stop being planes, with disparity each face's planes tilt toward its own axis, so a
 //!    smooth surface creases where it crosses a seam (and the extreme, x all equal, is the cube).
-//!    The shift is the one that makes ln ρ smooth across the seams: the median, over seam pairs,
-//!    of the difference of the slopes of ln ρ on either side, minimised by a grid and a golden
-//!    section search.
+//!    The shift is the one that makes ln ρ smooth across the seams: per seam, the median kink of
+//!    ln ρ fitted across it (a quadratic plus a kink, 8 pixels a side), minimised by a grid and a
+//!    golden section search.
 //! 3. **Metric scale from the camera height.** The floor under the camera (the centre of the down
 //!    face) is put `camera_height_m` below it; without a given height [`DEFAULT_CAMERA_HEIGHT_M`]
 //!    is assumed, and the result says so.
@@ -105,7 +105,32 @@ struct Pair {
     b: usize,
     ya: f64,
     yb: f64,
-    px: [usize; 6],
+    px: [usize; STENCIL],
+}
+
+/// Pixels per side of the crease stencil.
+const SIDE: usize = 8;
+/// Pixels of the crease stencil (i − 7 … i on face a, j … j + 7 on face b).
+const STENCIL: usize = 2 * SIDE;
+
+/// Least-squares weights w_t such that Σ w_t f(t) is κ in f(t) ≈ c₀ + c₁t + c₂t² + κ·max(t, 0)
+/// over the stencil (t = −7.5 … 7.5, the seam at 0): the kink of ln ρ at the seam, with the
+/// smooth curvature of ln ρ on the ERP grid fitted away.
+fn kink_weights() -> [f64; STENCIL] {
+    let t: [f64; STENCIL] = std::array::from_fn(|k| k as f64 - SIDE as f64 + 0.5);
+    let basis = |x: f64| [1.0, x, x * x, x.max(0.0)];
+    let mut ata = vec![vec![0.0; 4]; 4];
+    for &x in &t {
+        let b = basis(x);
+        for r in 0..4 {
+            for c in 0..4 {
+                ata[r][c] += b[r] * b[c];
+            }
+        }
+    }
+    // Row 3 of (AᵀA)⁻¹ Aᵀ: solve (AᵀA) y = e₃, then w_t = basis(t)·y.
+    let y = solve_dense(ata, vec![0.0, 0.0, 0.0, 1.0]);
+    t.map(|x| basis(x).iter().zip(&y).map(|(b, v)| b * v).sum())
 }
 
 /// Width of the ERP grid the fit works on (the seams need no more).
@@ -296,24 +321,24 @@ fn median_f64(v: &mut [f64]) -> f64 {
 /// (i−1, i−2 and j+1, j+2 along the same line), all finite.
 fn seam_pairs(y: &[f64], face: &[usize], w: usize, h: usize) -> Vec<Pair> {
     let mut out = Vec::new();
-    let mut push = |line: [usize; 6]| {
-        let [m2, m1, i, j, p1, p2] = line;
+    let mut push = |line: [usize; STENCIL]| {
+        let (i, j) = (line[SIDE - 1], line[SIDE]);
         let (fa, fb) = (face[i], face[j]);
-        if fa == fb || face[m1] != fa || face[m2] != fa || face[p1] != fb || face[p2] != fb {
+        if fa == fb || line[..SIDE].iter().any(|&k| face[k] != fa) || line[SIDE..].iter().any(|&k| face[k] != fb) {
             return;
         }
         if line.iter().any(|&k| !y[k].is_finite()) {
             return;
         }
+        let (m1, p1) = (line[SIDE - 2], line[SIDE + 1]);
         out.push(Pair { a: fa, b: fb, ya: 1.5 * y[i] - 0.5 * y[m1], yb: 1.5 * y[j] - 0.5 * y[p1], px: line });
     };
+    let offset = |k: usize| k as isize - SIDE as isize + 1;
     for v in 0..h {
         for u in 0..w {
-            let col = |d: isize| (u as isize + d).rem_euclid(w as isize) as usize + v * w;
-            push([col(-2), col(-1), col(0), col(1), col(2), col(3)]);
-            if v >= 2 && v + 3 < h {
-                let row = |d: isize| (v as isize + d) as usize * w + u;
-                push([row(-2), row(-1), row(0), row(1), row(2), row(3)]);
+            push(std::array::from_fn(|k| (u as isize + offset(k)).rem_euclid(w as isize) as usize + v * w));
+            if v + 1 >= SIDE && v + SIDE < h {
+                push(std::array::from_fn(|k| (v as isize + offset(k)) as usize * w + u));
             }
         }
     }
@@ -412,40 +437,39 @@ fn fit_affine(pairs: &[Pair], sigma: &[f64; 6]) -> ([f64; 6], [f64; 6]) {
     (a, b)
 }
 
-/// How much ln ρ creases at the seams for shift β: per seam (face pair), the median of the
-/// signed crease (slope of ln ρ before the seam − slope after it, each taken at the seam by a
-/// quadratic through the side's three pixels, so that the smooth curvature of ln ρ on the ERP
-/// grid does not read as a crease), then the pair-count-weighted mean of |median|. The crease
-/// does not change sign with the scan direction, so a wrong shift shows as a consistent median
-/// per seam while pixel noise averages out (a median of |crease| would be noise-dominated).
-fn seam_crease(x_hat: &[f64], rho: &[f64], pairs: &[Pair], kind: FaceKind, beta: f64) -> f64 {
+/// How much ln ρ creases at the seams for shift β: per seam pair, the kink κ of a least-squares
+/// fit c₀ + c₁t + c₂t² + κ·max(t, 0) to ln ρ along 8 pixels on each side ([`kink_weights`]: the
+/// quadratic takes up the smooth curvature of ln ρ on the ERP grid, 16 samples average the
+/// noise); per seam (face pair) the median of the signed κ (it keeps its sign whichever way the
+/// line is scanned, so a wrong shift shows while noise averages out); then the pair-weighted mean
+/// of |median|.
+fn seam_crease(x_hat: &[f64], rho: &[f64], pairs: &[Pair], kind: FaceKind, beta: f64, weights: &[f64; STENCIL]) -> f64 {
     let ln_rho = |k: usize| {
         let x = x_hat[k] + beta;
         let z = if kind == FaceKind::Relative { x } else { 1.0 / x };
-        if z > 0.0 && z.is_finite() {
-            Some((z * rho[k]).ln())
-        } else {
-            None
-        }
+        (z > 0.0 && z.is_finite()).then(|| (z * rho[k]).ln())
     };
     let mut per_seam: std::collections::BTreeMap<(usize, usize), Vec<f64>> = Default::default();
     let mut broken = 0usize;
     for p in pairs {
-        let key = (p.a.min(p.b), p.a.max(p.b));
-        match p.px.map(ln_rho) {
-            [Some(f0), Some(f1), Some(f2), Some(g0), Some(g1), Some(g2)] => {
-                // Samples at t = −2.5, −1.5, −0.5 and 0.5, 1.5, 2.5 (the seam at t = 0).
-                let slope_a = 0.5 * (f2 - f0) + 1.5 * (f0 - 2.0 * f1 + f2);
-                let slope_b = 0.5 * (g2 - g0) - 1.5 * (g0 - 2.0 * g1 + g2);
-                per_seam.entry(key).or_default().push(slope_a - slope_b);
+        let mut kink = 0.0;
+        let mut ok = true;
+        for (&k, w) in p.px.iter().zip(weights) {
+            match ln_rho(k) {
+                Some(v) => kink += w * v,
+                None => ok = false,
             }
-            _ => broken += 1,
+        }
+        if ok {
+            per_seam.entry((p.a.min(p.b), p.a.max(p.b))).or_default().push(kink);
+        } else {
+            broken += 1;
         }
     }
     let (mut sum, mut count) = (0.0, 0usize);
-    for creases in per_seam.values_mut() {
-        sum += median_f64(creases).abs().min(1.0) * creases.len() as f64;
-        count += creases.len();
+    for kinks in per_seam.values_mut() {
+        sum += median_f64(kinks).abs().min(1.0) * kinks.len() as f64;
+        count += kinks.len();
     }
     // A pair whose depth is not positive counts as a full crease.
     (sum + broken as f64) / (count + broken).max(1) as f64
@@ -462,7 +486,8 @@ fn find_global_shift(x_hat: &[f64], rho: &[f64], pairs: &[Pair], kind: FaceKind)
     let lo = -low + 1e-3 * span;
     let hi = -low + 50.0 * span;
     let beta_at = |t: f64| lo + (hi - lo) * t * t * t;
-    let score = |t: f64| seam_crease(x_hat, rho, pairs, kind, beta_at(t));
+    let weights = kink_weights();
+    let score = |t: f64| seam_crease(x_hat, rho, pairs, kind, beta_at(t), &weights);
     const GRID: usize = 64;
     let scores: Vec<f64> = (0..=GRID).map(|k| score(k as f64 / GRID as f64)).collect();
     let best = (0..=GRID).min_by(|&x, &y| scores[x].total_cmp(&scores[y])).unwrap_or(0);
