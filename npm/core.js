@@ -56,11 +56,11 @@ function cancelled(signal) {
 // Options: every public function refuses a key it does not know (a misspelt `methd` would
 // otherwise be ignored and the default used without a word).
 
-const COMMON_OPTIONS = ['method', 'faceSize', 'backend', 'params', 'maxPixels', 'onProgress', 'signal'];
+const COMMON_OPTIONS = ['method', 'faceSize', 'backend', 'params', 'maxPixels', 'faceKind', 'onProgress', 'signal'];
 /** The option keys of estimateDepth (EstimateOptions in index.d.ts). */
 export const ESTIMATE_OPTIONS = [...COMMON_OPTIONS, 'model', 'modelUrl', 'fetch', 'facts'];
 /** The option keys of refineFaces (RefineOptions in index.d.ts). */
-export const REFINE_OPTIONS = [...COMMON_OPTIONS, 'faceKind'];
+export const REFINE_OPTIONS = COMMON_OPTIONS;
 /** The option keys of loadModel. */
 export const LOAD_MODEL_OPTIONS = ['url', 'signal', 'fetch'];
 

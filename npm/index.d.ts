@@ -163,6 +163,13 @@ export interface CommonOptions {
   params?: SolverParams;
   /** refuse panoramas with more pixels (default 8388608 = 4096 × 2048) */
   maxPixels?: number;
+  /**
+   * What the depth faces hold. refineFaces: the given faces (default 'metric'); estimateDepth:
+   * overrides the model's output meaning (manifest or facts). 'relative' and 'disparity' faces
+   * are aligned per face (scale and shift) and put in metres by `params.cameraHeightM` (1.6 m
+   * assumed without it).
+   */
+  faceKind?: FaceKind;
   onProgress?: ProgressCallback;
   /**
    * Cancels the run: it rejects with an RPG360Error, code 'CANCELLED', name 'AbortError',
@@ -184,13 +191,7 @@ export interface EstimateOptions extends CommonOptions {
 /** What refineFaces' depth faces hold: z-depth in metres, or a model's raw relative depth or disparity. */
 export type FaceKind = 'metric' | 'relative' | 'disparity';
 
-export interface RefineOptions extends CommonOptions {
-  /**
-   * 'relative' and 'disparity' faces are aligned per face (scale and shift) and put in metres by
-   * `params.cameraHeightM` (1.6 m assumed without it): default 'metric'
-   */
-  faceKind?: FaceKind;
-}
+export type RefineOptions = CommonOptions;
 
 /** Seconds per stage. */
 export interface Timings {

@@ -84,8 +84,8 @@ pub struct OptionsJs {
     pub params: Option<ParamsJs>,
     /// Refuse panoramas with more pixels.
     pub max_pixels: Option<usize>,
-    /// What `refineFacesWith`'s depth faces hold: "metric", "relative" or "disparity"
-    /// (`estimateDepth` takes it from the model).
+    /// What the depth faces hold: "metric", "relative" or "disparity" (`refineFacesWith`: the
+    /// given faces, default metric; `estimateDepth`: overrides the model's output meaning).
     pub face_kind: Option<String>,
 }
 

@@ -78,12 +78,8 @@ fn option_keys_and_defaults_match_the_types() {
     assert_eq!(interface_keys(&dts, "SolverParams"), params, "SolverParams differs from what the wasm module reads");
     let common = interface_keys(&dts, "CommonOptions");
     let estimate = interface_keys(&dts, "EstimateOptions");
-    let refine = interface_keys(&dts, "RefineOptions");
     for key in field_names::<OptionsJs>() {
-        assert!(
-            common.contains(*key) || estimate.contains(*key) || refine.contains(*key),
-            "options.{key} is not in index.d.ts"
-        );
+        assert!(common.contains(*key) || estimate.contains(*key), "options.{key} is not in index.d.ts");
     }
     // The npm core passes each of them through to the module.
     let core = read("npm/core.js");

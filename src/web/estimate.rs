@@ -238,11 +238,6 @@ pub async fn estimate_depth(
     on_progress: Option<js_sys::Function>,
 ) -> Result<RefineOutput, JsValue> {
     let opts = parse_options(&options)?;
-    if opts.face_kind.is_some() {
-        return Err(bad_option(
-            "options.faceKind is for refineFacesWith: estimateDepth takes it from the model (the manifest's outputs[].meaning, or facts.outputMeaning)",
-        ));
-    }
     let mut sink = JsSink::new(on_progress);
     let stop = |sink: &mut JsSink, e: JsValue| sink.stop_error(e);
     if sink.report(Stage::Decode).await.is_break() {
@@ -258,7 +253,15 @@ pub async fn estimate_depth(
     }
     let facts = facts_from_js(&opts.facts)?;
     let manifest = crate::model::Manifest::bundled();
-    let (spec, sha) = crate::model::resolve_spec(&model_bytes, &manifest, &facts).map_err(lib_err)?;
+    let (mut spec, sha) = crate::model::resolve_spec(&model_bytes, &manifest, &facts).map_err(lib_err)?;
+    // The model's own meaning (manifest or facts) unless the caller says otherwise.
+    if let Some(kind) = opts.face_kind {
+        spec.meaning = match kind {
+            FaceKind::Metric => crate::model::OutputMeaning::MetricDepth,
+            FaceKind::Relative => crate::model::OutputMeaning::RelativeDepth,
+            FaceKind::Disparity => crate::model::OutputMeaning::Disparity,
+        };
+    }
     let depth_model = crate::model::DepthModel::load(&model_bytes, spec, sha, face_size).map_err(lib_err)?;
     drop(model_bytes);
     let backend = open_backend(opts.method, opts.backend).await?;
