@@ -89,7 +89,7 @@ fn synthetic_room_evaluates_perfectly_against_itself() {
     let bad = js_sys::Object::new();
     js_sys::Reflect::set(&bad, &"maxDepth".into(), &5.into()).unwrap();
     assert!(message(evaluate_depth(depth.clone(), depth, 64, bad.into()).unwrap_err())
-        .contains("bad evaluateDepth options"));
+        .contains("evaluateDepth options.maxDepth is not an option"));
     assert!(message(synth_room(1, 63).unwrap_err()).contains("twice as wide"));
 }
 
@@ -181,7 +181,8 @@ fn runs_fastdepth_on_a_panorama_in_node() {
         .contains("unknown method"));
     let bad = js_sys::Object::new();
     js_sys::Reflect::set(&bad, &"inputSise".into(), &5.into()).unwrap();
-    assert!(message(run_panorama(&png, &model, "seam", Some(64), bad.into()).unwrap_err()).contains("unknown fact"));
+    assert!(message(run_panorama(&png, &model, "seam", Some(64), bad.into()).unwrap_err())
+        .contains("facts.inputSise is not an option"));
 
     // An unknown model (a generated one): refused with the missing facts, accepted with them.
     let unknown = mean_model();
