@@ -110,7 +110,7 @@ mod native {
                         let sim = simulate_model(&scene.render_faces(face), &errors, seed);
                         let (raw, _) = faces_of_kind(&sim.z_depth_m, kind, seed);
                         let camera_height = -scene.room_min.y;
-                        let (z_depth_m, _) = faces_to_metric(&raw, kind, Some(camera_height)).expect("affine");
+                        let (z_depth_m, _) = faces_to_metric(raw, kind, Some(camera_height)).expect("affine");
                         let preds =
                             FacePredictions { z_depth_m, normals_cam: with_normals.then(|| sim.normals_cam.clone()) };
                         for (k, method) in [Method::Naive, Method::Seam, Method::Rpg360].into_iter().enumerate() {

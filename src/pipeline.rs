@@ -2,7 +2,7 @@
 //! optimise (METHOD.md §2). Reports progress; the caller decides where files go.
 
 use crate::geometry::{faces_from_erp_colour, FaceSet, Image};
-use crate::model::{DepthModel, ModelError, OutputMeaning};
+use crate::model::{DepthModel, ModelError};
 use crate::optim::affine::{faces_to_metric, AffineFit, FaceKind};
 use crate::optim::cpu::CpuSolver;
 use crate::optim::Solver;
@@ -21,8 +21,6 @@ pub struct PipelineOutput {
     pub affine: Option<AffineFit>,
     /// The colour faces the model saw.
     pub face_rgb: FaceSet<[f32; 3]>,
-    /// Whether depth is relative (the model is not metric).
-    pub relative: bool,
     /// Seconds spent in the model.
     pub inference_seconds: f64,
     /// Seconds spent splitting the panorama into faces.
@@ -81,15 +79,11 @@ pub async fn run_pipeline_with<S: Solver, P: ProgressSink + ?Sized>(
         }
     }
     let inference_seconds = t0.elapsed().as_secs_f64();
-    let kind = match model.spec().meaning {
-        OutputMeaning::RelativeDepth => FaceKind::Relative,
-        OutputMeaning::Disparity => FaceKind::Disparity,
-        _ => FaceKind::Metric,
-    };
-    let relative = kind != FaceKind::Metric;
+    // Normals-first models are refused at load; anything else here is depth of some kind.
+    let kind = model.spec().meaning.face_kind().unwrap_or(FaceKind::Metric);
     let mut it = depth.into_iter();
     let raw: FaceSet<f32> = std::array::from_fn(|_| it.next().unwrap_or_else(|| Image::filled(0, 0, 0.0)));
-    let (z_depth_m, affine) = faces_to_metric(&raw, kind, params.camera_height_m)?;
+    let (z_depth_m, affine) = faces_to_metric(raw, kind, params.camera_height_m)?;
     let normals_cam = if normals.iter().all(|n| n.is_some()) {
         let mut it = normals.into_iter().flatten();
         Some(std::array::from_fn(|_| it.next().unwrap_or_else(|| Image::filled(0, 0, glam::Vec3::ZERO))))
@@ -98,5 +92,5 @@ pub async fn run_pipeline_with<S: Solver, P: ProgressSink + ?Sized>(
     };
     let faces = FacePredictions { z_depth_m, normals_cam };
     let refined = refine_with(solver, rgb, &faces, method, params, progress).await?;
-    Ok(PipelineOutput { refined, faces, affine, face_rgb, relative, inference_seconds, split_seconds })
+    Ok(PipelineOutput { refined, faces, affine, face_rgb, inference_seconds, split_seconds })
 }

@@ -352,7 +352,7 @@ fn relative_and_disparity_faces_become_depth() {
     let opts = EvalOptions::default();
     for kind in [FaceKind::Relative, FaceKind::Disparity] {
         let (raw, _) = faces_of_kind(&sim.z_depth_m, kind, 1);
-        let (z, fit) = faces_to_metric(&raw, kind, Some(-scene.room_min.y)).unwrap();
+        let (z, fit) = faces_to_metric(raw, kind, Some(-scene.room_min.y)).unwrap();
         let fit = fit.unwrap();
         assert!(!fit.camera_height_assumed);
         let preds = FacePredictions { z_depth_m: z, normals_cam: None };

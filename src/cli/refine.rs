@@ -212,10 +212,10 @@ pub fn refine_command(args: RefineArgs) -> CliResult<()> {
         )));
     }
     let params = args.solver.params();
-    let mut preds = preds;
+    let FacePredictions { z_depth_m, normals_cam } = preds;
     let (z_depth_m, affine) =
-        faces_to_metric(&preds.z_depth_m, args.face_kind, params.camera_height_m).map_err(rpg360::Error::from)?;
-    preds.z_depth_m = z_depth_m;
+        faces_to_metric(z_depth_m, args.face_kind, params.camera_height_m).map_err(rpg360::Error::from)?;
+    let preds = FacePredictions { z_depth_m, normals_cam };
     if let Some(fit) = &affine {
         eprintln!(
             "{} faces aligned per face (affine) and scaled to a camera height of {} m{}",

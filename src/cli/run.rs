@@ -244,7 +244,7 @@ pub fn run_command(args: RunArgs) -> CliResult<()> {
         "model": model.spec().name,
         "model_sha256": model.sha256(),
         "model_input": model.input_size(),
-        "relative_depth": out.relative,
+        "relative_depth": out.affine.is_some(),
         "face_kind": out.affine.as_ref().map_or("metric", |a| a.kind.as_str()),
         "camera_height_assumed": out.affine.as_ref().is_some_and(|a| a.camera_height_assumed),
         "face_size": face_size,

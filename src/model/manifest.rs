@@ -75,6 +75,30 @@ pub enum OutputMeaning {
     Normals,
 }
 
+impl OutputMeaning {
+    /// What the solver makes of a depth output of this meaning (None for normals).
+    pub fn face_kind(self) -> Option<crate::optim::affine::FaceKind> {
+        use crate::optim::affine::FaceKind;
+        match self {
+            OutputMeaning::MetricDepth => Some(FaceKind::Metric),
+            OutputMeaning::RelativeDepth => Some(FaceKind::Relative),
+            OutputMeaning::Disparity => Some(FaceKind::Disparity),
+            OutputMeaning::Normals => None,
+        }
+    }
+}
+
+impl From<crate::optim::affine::FaceKind> for OutputMeaning {
+    fn from(kind: crate::optim::affine::FaceKind) -> Self {
+        use crate::optim::affine::FaceKind;
+        match kind {
+            FaceKind::Metric => OutputMeaning::MetricDepth,
+            FaceKind::Relative => OutputMeaning::RelativeDepth,
+            FaceKind::Disparity => OutputMeaning::Disparity,
+        }
+    }
+}
+
 /// One output tensor.
 #[derive(Clone, Debug, Deserialize, Serialize, PartialEq)]
 pub struct OutputSpec {

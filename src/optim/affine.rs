@@ -23,6 +23,7 @@
 
 use crate::geometry::{face_size_of, CubeFace, ErpGrid, Face, FaceSet, Image};
 
+use super::linalg::{median, solve_dense};
 use super::SolveError;
 
 /// What a model's per-face output means.
@@ -140,13 +141,14 @@ const WORK_WIDTH_MAX: usize = 1024;
 /// are returned as they are. Non-finite values are masked and counted; a face without any usable
 /// value, or one that is constant, is an error that names it.
 pub fn faces_to_metric(
-    raw: &FaceSet<f32>,
+    input: FaceSet<f32>,
     kind: FaceKind,
     camera_height_m: Option<f32>,
 ) -> Result<(FaceSet<f32>, Option<AffineFit>), SolveError> {
     if kind == FaceKind::Metric {
-        return Ok((raw.clone(), None));
+        return Ok((input, None));
     }
+    let raw = &input;
     let face_size = face_size_of(raw)?;
     check_faces(raw, kind)?;
     let mut values: Vec<f32> = raw.iter().flat_map(|f| f.pixels.iter().copied()).filter(|v| v.is_finite()).collect();
@@ -302,19 +304,11 @@ fn check_faces(raw: &FaceSet<f32>, kind: FaceKind) -> Result<(), SolveError> {
 }
 
 fn median_f32(v: &mut [f32]) -> f32 {
-    if v.is_empty() {
-        return 0.0;
-    }
-    let mid = v.len() / 2;
-    *v.select_nth_unstable_by(mid, f32::total_cmp).1
+    median(v, f32::total_cmp)
 }
 
 fn median_f64(v: &mut [f64]) -> f64 {
-    if v.is_empty() {
-        return 0.0;
-    }
-    let mid = v.len() / 2;
-    *v.select_nth_unstable_by(mid, f64::total_cmp).1
+    median(v, f64::total_cmp)
 }
 
 /// Seam pairs of 4-neighbours i | j on two faces, each with two more pixels on its own face
@@ -343,33 +337,6 @@ fn seam_pairs(y: &[f64], face: &[usize], w: usize, h: usize) -> Vec<Pair> {
         }
     }
     out
-}
-
-/// Dense Gaussian elimination with partial pivoting (n ≤ 14 here).
-fn solve_dense(mut a: Vec<Vec<f64>>, mut b: Vec<f64>) -> Vec<f64> {
-    let n = b.len();
-    for col in 0..n {
-        let piv = (col..n).max_by(|&x, &y| a[x][col].abs().total_cmp(&a[y][col].abs())).unwrap_or(col);
-        a.swap(col, piv);
-        b.swap(col, piv);
-        let d = a[col][col];
-        if d.abs() < 1e-300 {
-            continue;
-        }
-        for r in col + 1..n {
-            let f = a[r][col] / d;
-            for c in col..n {
-                a[r][c] -= f * a[col][c];
-            }
-            b[r] -= f * b[col];
-        }
-    }
-    let mut x = vec![0.0; n];
-    for r in (0..n).rev() {
-        let s: f64 = b[r] - (r + 1..n).map(|c| a[r][c] * x[c]).sum::<f64>();
-        x[r] = if a[r][r].abs() > 1e-300 { s / a[r][r] } else { 0.0 };
-    }
-    x
 }
 
 /// Weighted least squares of a_a·ya + b_a − a_b·yb − b_b = 0 with Σ a_c·σ_c = 6 and Σ b_c = 0
@@ -493,12 +460,17 @@ fn find_global_shift(x_hat: &[f64], rho: &[f64], pairs: &[Pair], kind: FaceKind)
     let best = (0..=GRID).min_by(|&x, &y| scores[x].total_cmp(&scores[y])).unwrap_or(0);
     let (mut l, mut r) = (best.saturating_sub(1) as f64 / GRID as f64, (best + 1).min(GRID) as f64 / GRID as f64);
     let phi = 0.5 * (5f64.sqrt() - 1.0);
+    let (mut m1, mut m2) = (r - phi * (r - l), l + phi * (r - l));
+    let (mut s1, mut s2) = (score(m1), score(m2));
     for _ in 0..30 {
-        let (m1, m2) = (r - phi * (r - l), l + phi * (r - l));
-        if score(m1) <= score(m2) {
-            r = m2;
+        if s1 <= s2 {
+            (r, m2, s2) = (m2, m1, s1);
+            m1 = r - phi * (r - l);
+            s1 = score(m1);
         } else {
-            l = m1;
+            (l, m1, s1) = (m1, m2, s2);
+            m2 = l + phi * (r - l);
+            s2 = score(m2);
         }
     }
     beta_at(0.5 * (l + r))
@@ -529,7 +501,7 @@ mod tests {
             let scene = RoomScene::random(seed);
             let truth = scene.render_faces(CubeFace::new(64).unwrap()).z_depth_m;
             let (raw, _) = faces_of_kind(&truth, kind, seed);
-            let (z, fit) = faces_to_metric(&raw, kind, None).unwrap();
+            let (z, fit) = faces_to_metric(raw.clone(), kind, None).unwrap();
             let fit = fit.unwrap();
             assert!(fit.camera_height_assumed && fit.camera_height_m == DEFAULT_CAMERA_HEIGHT_M);
             // One global factor k = z / truth for every face pixel.
@@ -552,22 +524,22 @@ mod tests {
         let (raw, _) = faces_of_kind(&truth, FaceKind::Disparity, 2);
         let mut constant = raw.clone();
         constant.iter_mut().for_each(|f| f.pixels.iter_mut().for_each(|v| *v = 0.0));
-        let e = faces_to_metric(&constant, FaceKind::Disparity, None).unwrap_err();
+        let e = faces_to_metric(constant, FaceKind::Disparity, None).unwrap_err();
         assert!(e.to_string().contains("must vary"), "{e}");
         let mut negative = raw.clone();
         negative.iter_mut().for_each(|f| f.pixels.iter_mut().for_each(|v| *v = -v.abs() - 0.1));
-        let e = faces_to_metric(&negative, FaceKind::Disparity, None).unwrap_err();
+        let e = faces_to_metric(negative, FaceKind::Disparity, None).unwrap_err();
         assert!(e.to_string().contains("no disparity is positive"), "{e}");
         let mut nan_face = raw.clone();
         nan_face[4].pixels.iter_mut().for_each(|v| *v = f32::NAN);
-        let e = faces_to_metric(&nan_face, FaceKind::Relative, None).unwrap_err();
+        let e = faces_to_metric(nan_face, FaceKind::Relative, None).unwrap_err();
         assert!(e.to_string().contains("face 4") && e.to_string().contains("finite"), "{e}");
         assert_eq!(e.code(), crate::ErrorCode::ModelOutput);
         // NaN in a few pixels is masked and counted, not an error.
         let (mut raw, _) = faces_of_kind(&truth, FaceKind::Disparity, 2);
         raw[1].pixels[10] = f32::NAN;
         raw[2].pixels[20] = f32::INFINITY;
-        let (z, fit) = faces_to_metric(&raw, FaceKind::Disparity, Some(1.5)).unwrap();
+        let (z, fit) = faces_to_metric(raw, FaceKind::Disparity, Some(1.5)).unwrap();
         assert!(z[1].pixels[10].is_nan() && fit.unwrap().masked_pixels >= 2);
         assert_eq!("disparity".parse::<FaceKind>(), Ok(FaceKind::Disparity));
         assert!("inverse".parse::<FaceKind>().is_err());

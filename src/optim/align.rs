@@ -49,33 +49,10 @@ pub fn seam_pairs(depth: &[f32], face: &[u8], valid: &[bool], width: usize, heig
     out
 }
 
-fn solve6(mut a: [[f64; 6]; 6], mut b: [f64; 6]) -> [f64; 6] {
-    // Gaussian elimination with partial pivoting; the system is SPD after the gauge row.
-    for col in 0..6 {
-        let piv = (col..6).max_by(|&x, &y| a[x][col].abs().total_cmp(&a[y][col].abs())).unwrap_or(col);
-        a.swap(col, piv);
-        b.swap(col, piv);
-        let d = a[col][col];
-        if d.abs() < 1e-300 {
-            continue;
-        }
-        for r in col + 1..6 {
-            let f = a[r][col] / d;
-            for c in col..6 {
-                a[r][c] -= f * a[col][c];
-            }
-            b[r] -= f * b[col];
-        }
-    }
-    let mut x = [0.0; 6];
-    for r in (0..6).rev() {
-        let mut s = b[r];
-        for c in r + 1..6 {
-            s -= a[r][c] * x[c];
-        }
-        x[r] = if a[r][r].abs() > 1e-300 { s / a[r][r] } else { 0.0 };
-    }
-    x
+fn solve6(a: [[f64; 6]; 6], b: [f64; 6]) -> [f64; 6] {
+    // The system is SPD after the gauge row.
+    let x = super::linalg::solve_dense(a.iter().map(|r| r.to_vec()).collect(), b.to_vec());
+    std::array::from_fn(|c| x[c])
 }
 
 /// Weighted least squares of s_a − s_b = −r with Σ s = 0.
@@ -105,11 +82,7 @@ fn weighted_solve(pairs: &[(u8, u8, f64, f64)]) -> [f64; 6] {
 }
 
 fn median(v: &mut [f64]) -> f64 {
-    if v.is_empty() {
-        return 0.0;
-    }
-    let mid = v.len() / 2;
-    *v.select_nth_unstable_by(mid, f64::total_cmp).1
+    super::linalg::median(v, f64::total_cmp)
 }
 
 /// The six λ_c from seam pairs, geometric mean 1.

@@ -26,6 +26,7 @@ pub mod align;
 pub mod confidence;
 pub mod cpu;
 pub mod graph;
+pub mod linalg;
 pub mod loss;
 mod par;
 pub mod prepare;

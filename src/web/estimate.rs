@@ -12,7 +12,7 @@ use wasm_bindgen::JsCast;
 use crate::backend::{BackendChoice, SolverBackend};
 use crate::geometry::{ErpGrid, Image};
 use crate::optim::affine::{faces_to_metric, FaceKind};
-use crate::optim::{refine_with, Method, RefineParams};
+use crate::optim::{refine_with, FacePredictions, Method, RefineParams};
 use crate::progress::{ProgressSink, Stage};
 
 use super::errors::{bad_option, check_keys, coded, lib_err};
@@ -256,11 +256,7 @@ pub async fn estimate_depth(
     let (mut spec, sha) = crate::model::resolve_spec(&model_bytes, &manifest, &facts).map_err(lib_err)?;
     // The model's own meaning (manifest or facts) unless the caller says otherwise.
     if let Some(kind) = opts.face_kind {
-        spec.meaning = match kind {
-            FaceKind::Metric => crate::model::OutputMeaning::MetricDepth,
-            FaceKind::Relative => crate::model::OutputMeaning::RelativeDepth,
-            FaceKind::Disparity => crate::model::OutputMeaning::Disparity,
-        };
+        spec.meaning = kind.into();
     }
     let depth_model = crate::model::DepthModel::load(&model_bytes, spec, sha, face_size).map_err(lib_err)?;
     drop(model_bytes);
@@ -301,9 +297,11 @@ pub async fn refine_faces_with(
         return Err(sink.stop_error(cancelled()));
     }
     let rgb = panorama_from_js(&image, opts.max_pixels)?;
-    let mut preds = predictions_from_js("refineFacesWith", &depth_faces, normal_faces.as_deref())?;
+    let FacePredictions { z_depth_m, normals_cam } =
+        predictions_from_js("refineFacesWith", &depth_faces, normal_faces.as_deref())?;
     let kind = opts.face_kind.unwrap_or(FaceKind::Metric);
-    preds.z_depth_m = faces_to_metric(&preds.z_depth_m, kind, opts.params.camera_height_m).map_err(lib_err)?.0;
+    let z_depth_m = faces_to_metric(z_depth_m, kind, opts.params.camera_height_m).map_err(lib_err)?.0;
+    let preds = FacePredictions { z_depth_m, normals_cam };
     let backend = open_backend(opts.method, opts.backend).await?;
     let r = match refine_with(&backend, &rgb, &preds, opts.method, &opts.params, &mut sink).await {
         Ok(r) => r,
