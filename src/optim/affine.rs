@@ -535,6 +535,11 @@ mod tests {
         let e = faces_to_metric(nan_face, FaceKind::Relative, None).unwrap_err();
         assert!(e.to_string().contains("face 4") && e.to_string().contains("finite"), "{e}");
         assert_eq!(e.code(), crate::ErrorCode::ModelOutput);
+        // One constant face (a wall or ceiling seen head-on gives one) is placed by its seams.
+        let mut flat = raw.clone();
+        flat[2].pixels.iter_mut().for_each(|v| *v = 0.7);
+        let (z, _) = faces_to_metric(flat, FaceKind::Disparity, None).unwrap();
+        assert!(z[2].pixels.iter().all(|v| v.is_finite() && *v > 0.0), "the constant face gets one positive depth");
         // NaN in a few pixels is masked and counted, not an error.
         let (mut raw, _) = faces_of_kind(&truth, FaceKind::Disparity, 2);
         raw[1].pixels[10] = f32::NAN;
