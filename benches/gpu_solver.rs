@@ -40,7 +40,11 @@ mod native {
             let rgb = scene.render_erp(ErpGrid::from_width(w).expect("width")).rgb;
             let sim =
                 simulate_model(&scene.render_faces(CubeFace::new(w / 4).expect("face")), &ModelErrors::default(), 1);
-            let preds = FacePredictions { z_depth_m: sim.z_depth_m, normals_cam: Some(sim.normals_cam) };
+            let preds = FacePredictions {
+                z_depth_m: sim.z_depth_m,
+                normals_cam: Some(sim.normals_cam),
+                per_face_affine: false,
+            };
             let mut results = Vec::new();
             for (name, backend) in [("cpu", &cpu), ("gpu", &gpu)] {
                 let r = match pollster::block_on(refine_with(

@@ -65,6 +65,12 @@ mod native {
                     "depth_lr_m" => params.depth_lr_m = v,
                     "normal_lr" => params.normal_lr = v,
                     "sigma_geometry" => params.sigma_geometry = v,
+                    "iters0" => params.iterations[0] = v as usize,
+                    "iters1" => params.iterations[1] = v as usize,
+                    "iters2" => params.iterations[2] = v as usize,
+                    "lr0" => params.learning_rates[0] = v,
+                    "lr1" => params.learning_rates[1] = v,
+                    "lr2" => params.learning_rates[2] = v,
                     other => panic!("RPG360_BENCH_PARAMS: unknown {other}"),
                 }
             }
@@ -73,8 +79,8 @@ mod native {
         let mut md = String::new();
         let _ = writeln!(md, "# naive vs seam vs rpg360 — {rooms} synthetic rooms, simulated model errors\n");
         let mut summary = String::new();
-        let _ = writeln!(summary, "| size | errors | faces | seam Chamfer | rpg360 Chamfer | seam F@0.1 | rpg360 F@0.1 | seam IoU | rpg360 IoU |");
-        let _ = writeln!(summary, "|---|---|---|---|---|---|---|---|---|");
+        let _ = writeln!(summary, "| size | errors | faces | seam Chamfer | rpg360 Chamfer | seam F@0.1 | rpg360 F@0.1 | seam IoU | rpg360 IoU | start Chamfer / F / IoU |");
+        let _ = writeln!(summary, "|---|---|---|---|---|---|---|---|---|---|");
         for &w in &widths {
             for error_name in &error_names {
                 let errors = ModelErrors::preset(error_name)
@@ -99,7 +105,7 @@ mod native {
             faces_label, rayon::current_num_threads());
                     let grid = ErpGrid::from_width(w).expect("bench width");
                     let face = CubeFace::new(w / 4).expect("face size");
-                    let mut per_method: Vec<Vec<DepthMetrics>> = vec![Vec::new(); 3];
+                    let mut per_method: Vec<Vec<DepthMetrics>> = vec![Vec::new(); 4];
                     let mut level_secs = [0.0f64; 3];
                     let mut total_secs = 0.0;
                     let mut prep_secs = 0.0;
@@ -110,9 +116,12 @@ mod native {
                         let sim = simulate_model(&scene.render_faces(face), &errors, seed);
                         let (raw, _) = faces_of_kind(&sim.z_depth_m, kind, seed);
                         let camera_height = -scene.room_min.y;
-                        let (z_depth_m, _) = faces_to_metric(raw, kind, Some(camera_height)).expect("affine");
-                        let preds =
-                            FacePredictions { z_depth_m, normals_cam: with_normals.then(|| sim.normals_cam.clone()) };
+                        let (z_depth_m, fit) = faces_to_metric(raw, kind, Some(camera_height)).expect("affine");
+                        let preds = FacePredictions {
+                            z_depth_m,
+                            normals_cam: with_normals.then(|| sim.normals_cam.clone()),
+                            per_face_affine: fit.is_some(),
+                        };
                         for (k, method) in [Method::Naive, Method::Seam, Method::Rpg360].into_iter().enumerate() {
                             let t = std::time::Instant::now();
                             let r = refine(&gt.rgb, &preds, method, &params, &mut |_| {}).expect("refine");
@@ -151,6 +160,16 @@ mod native {
                             eprintln!("{w}×{} {error_name} {faces_kind} room {seed} {method:?}: AbsRel {:.4} RMSE {:.3} δ1 {:.3} Chamfer {:.4} F {:.2} IoU {:.2} ({secs:.2} s)", w / 2, m.abs_rel, m.rmse, m.delta1, m.chamfer, m.f_score, m.iou);
                             per_method[k].push(m);
                         }
+                        if !with_normals && !preds.per_face_affine {
+                            // rpg360's own start without model normals: the seam alignment of
+                            // the per-face affine-corrected faces (the solver must not end worse).
+                            let (z, _) = rpg360::optim::affine::metric_faces_affine(preds.z_depth_m.clone())
+                                .expect("metric affine");
+                            let start = FacePredictions { z_depth_m: z, normals_cam: None, per_face_affine: false };
+                            let r = refine(&gt.rgb, &start, Method::Seam, &params, &mut |_| {}).expect("refine");
+                            per_method[3]
+                                .push(evaluate_depth(&r.radial_depth_m, &gt.radial_depth_m, &opts).expect("eval"));
+                        }
                     }
                     let _ = writeln!(
                         md,
@@ -162,8 +181,8 @@ mod native {
                     );
                     let _ = writeln!(md, "| method | AbsRel | RMSE (m) | δ1 | Chamfer (m) | F@0.1 | IoU@0.1 | F@0.2 |");
                     let _ = writeln!(md, "|---|---|---|---|---|---|---|---|");
-                    let names = ["naive", "seam", "rpg360"];
-                    let means: Vec<DepthMetrics> = per_method.iter().map(|v| mean_metrics(v).expect("rooms")).collect();
+                    let names = ["naive", "seam", "rpg360", "rpg360's start (affine seam)"];
+                    let means: Vec<DepthMetrics> = per_method.iter().filter_map(|v| mean_metrics(v)).collect();
                     for (name, m) in names.iter().zip(&means) {
                         let _ = writeln!(
                             md,
@@ -176,14 +195,18 @@ mod native {
                 r.chamfer - s.chamfer, r.f_score - s.f_score, r.iou - s.iou, r.abs_rel - s.abs_rel, r.rmse - s.rmse, r.delta1 - s.delta1);
                     let _ = writeln!(
                         summary,
-                        "| {w}×{} | {error_name} | {faces_kind} | {:.4} | {:.4} | {:.2} | {:.2} | {:.2} | {:.2} |",
+                        "| {w}×{} | {error_name} | {faces_kind} | {:.4} | {:.4} | {:.2} | {:.2} | {:.2} | {:.2} | {} |",
                         w / 2,
                         s.chamfer,
                         r.chamfer,
                         s.f_score,
                         r.f_score,
                         s.iou,
-                        r.iou
+                        r.iou,
+                        means.get(3).map_or("–".to_string(), |m| format!(
+                            "{:.4} / {:.2} / {:.2}",
+                            m.chamfer, m.f_score, m.iou
+                        ))
                     );
                     let n = rooms as f64;
                     let _ = writeln!(md, "\nrpg360 wall time per room (mean): prepare + align {:.2} s, level 0 {:.2} s, level 1 {:.2} s, level 2 {:.2} s, total {:.2} s.\n",

@@ -90,7 +90,7 @@ pub async fn run_pipeline_with<S: Solver, P: ProgressSink + ?Sized>(
     } else {
         None
     };
-    let faces = FacePredictions { z_depth_m, normals_cam };
+    let faces = FacePredictions { z_depth_m, normals_cam, per_face_affine: affine.is_some() };
     let refined = refine_with(solver, rgb, &faces, method, params, progress).await?;
     Ok(PipelineOutput { refined, faces, affine, face_rgb, inference_seconds, split_seconds })
 }

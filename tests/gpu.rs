@@ -32,7 +32,11 @@ fn case_with(seed: u64, width: usize, model_normals: bool) -> Case {
     Case {
         rgb: r.rgb,
         gt: r.radial_depth_m,
-        preds: FacePredictions { z_depth_m: sim.z_depth_m, normals_cam: model_normals.then_some(sim.normals_cam) },
+        preds: FacePredictions {
+            z_depth_m: sim.z_depth_m,
+            normals_cam: model_normals.then_some(sim.normals_cam),
+            per_face_affine: false,
+        },
     }
 }
 

@@ -145,7 +145,7 @@ proptest! {
         let rgb = scene.render_erp(ErpGrid::from_width(128).unwrap()).rgb;
         let errors = ModelErrors::preset(ModelErrors::PRESETS[preset]).unwrap();
         let sim = simulate_model(&scene.render_faces(CubeFace::new(32).unwrap()), &errors, seed);
-        let preds = FacePredictions { z_depth_m: sim.z_depth_m, normals_cam: model_normals.then_some(sim.normals_cam) };
+        let preds = FacePredictions { z_depth_m: sim.z_depth_m, normals_cam: model_normals.then_some(sim.normals_cam), per_face_affine: false };
         let params = RefineParams::default().effective(model_normals);
         let mut prepared = prepare(&rgb, &preds, &params, Method::Rpg360).unwrap();
         rpg360::optim::prepare::derive_normals_without_model(&mut prepared, &scale_jitter, &params);

@@ -23,7 +23,11 @@ fn case(seed: u64, width: usize) -> Case {
     Case {
         rgb: r.rgb,
         gt: r.radial_depth_m,
-        exact: FacePredictions { z_depth_m: faces.z_depth_m.clone(), normals_cam: Some(faces.normals_cam.clone()) },
+        exact: FacePredictions {
+            z_depth_m: faces.z_depth_m.clone(),
+            normals_cam: Some(faces.normals_cam.clone()),
+            per_face_affine: false,
+        },
     }
 }
 
@@ -35,7 +39,8 @@ fn scaled(faces: &FaceSet<f32>, s: &[f32; 6]) -> FaceSet<f32> {
 fn seam_alignment_recovers_a_scale_only_perturbation_to_one_percent() {
     let c = case(3, 256);
     let truth = [1.4f32, 0.65, 1.2, 0.8, 1.55, 0.9];
-    let preds = FacePredictions { z_depth_m: scaled(&c.exact.z_depth_m, &truth), normals_cam: None };
+    let preds =
+        FacePredictions { z_depth_m: scaled(&c.exact.z_depth_m, &truth), normals_cam: None, per_face_affine: false };
     let r = refine(&c.rgb, &preds, Method::Seam, &RefineParams::default(), &mut |_| {}).unwrap();
     // After the gauge (geometric mean 1), λ_c · truth_c is one constant k.
     let k: Vec<f32> = (0..6).map(|f| r.scales_aligned[f] * truth[f]).collect();
@@ -52,7 +57,8 @@ fn rpg360_is_no_worse_than_seam_and_its_loss_falls_at_every_level() {
     let c = case(2, 256);
     let sim =
         simulate_model(&RoomScene::random(2).render_faces(CubeFace::new(64).unwrap()), &ModelErrors::default(), 2);
-    let preds = FacePredictions { z_depth_m: sim.z_depth_m, normals_cam: Some(sim.normals_cam) };
+    let preds =
+        FacePredictions { z_depth_m: sim.z_depth_m, normals_cam: Some(sim.normals_cam), per_face_affine: false };
     let params = RefineParams::default();
     let opts = EvalOptions::default();
     let naive = refine(&c.rgb, &preds, Method::Naive, &params, &mut |_| {}).unwrap();
@@ -89,7 +95,7 @@ fn invalid_face_depth_is_masked_counted_and_not_propagated() {
             z[k].pixels[p * 7 + 3] = *v;
         }
     }
-    let preds = FacePredictions { z_depth_m: z, normals_cam: None };
+    let preds = FacePredictions { z_depth_m: z, normals_cam: None, per_face_affine: false };
     for method in [Method::Seam, Method::Rpg360] {
         let r = refine(&c.rgb, &preds, method, &RefineParams::default(), &mut |_| {}).unwrap();
         assert_eq!(r.invalid_face_pixels, 100);
@@ -105,21 +111,33 @@ fn bad_inputs_are_typed_errors() {
     // Faces of different sizes.
     let mut z = c.exact.z_depth_m.clone();
     z[2] = Image::filled(20, 20, 1.0);
-    let e = refine(&c.rgb, &FacePredictions { z_depth_m: z, normals_cam: None }, Method::Seam, &p, &mut |_| {})
-        .unwrap_err();
+    let e = refine(
+        &c.rgb,
+        &FacePredictions { z_depth_m: z, normals_cam: None, per_face_affine: false },
+        Method::Seam,
+        &p,
+        &mut |_| {},
+    )
+    .unwrap_err();
     assert!(e.to_string().contains("cube face 2 is 20×20"), "{e}");
     // Non-square face.
     let mut z = c.exact.z_depth_m.clone();
     z[5] = Image::filled(32, 31, 1.0);
     assert!(matches!(
-        refine(&c.rgb, &FacePredictions { z_depth_m: z, normals_cam: None }, Method::Seam, &p, &mut |_| {}),
+        refine(
+            &c.rgb,
+            &FacePredictions { z_depth_m: z, normals_cam: None, per_face_affine: false },
+            Method::Seam,
+            &p,
+            &mut |_| {}
+        ),
         Err(SolveError::Geometry(_))
     ));
     // Normals of another size than depth.
     let normals: FaceSet<glam::Vec3> = std::array::from_fn(|_| Image::filled(16, 16, glam::Vec3::Z));
     let e = refine(
         &c.rgb,
-        &FacePredictions { z_depth_m: c.exact.z_depth_m.clone(), normals_cam: Some(normals) },
+        &FacePredictions { z_depth_m: c.exact.z_depth_m.clone(), normals_cam: Some(normals), per_face_affine: false },
         Method::Seam,
         &p,
         &mut |_| {},
@@ -128,14 +146,26 @@ fn bad_inputs_are_typed_errors() {
     assert!(e.to_string().contains("16×16"), "{e}");
     // No usable depth at all.
     let nan: FaceSet<f32> = std::array::from_fn(|_| Image::filled(32, 32, f32::NAN));
-    let e = refine(&c.rgb, &FacePredictions { z_depth_m: nan, normals_cam: None }, Method::Rpg360, &p, &mut |_| {})
-        .unwrap_err();
+    let e = refine(
+        &c.rgb,
+        &FacePredictions { z_depth_m: nan, normals_cam: None, per_face_affine: false },
+        Method::Rpg360,
+        &p,
+        &mut |_| {},
+    )
+    .unwrap_err();
     assert!(e.to_string().contains("nothing to refine"), "{e}");
     // A panorama too small for three levels, and a bad parameter.
     let tiny = Image::filled(32, 16, [0.5f32; 3]);
     let z8: FaceSet<f32> = std::array::from_fn(|_| Image::filled(8, 8, 2.0));
-    let e = refine(&tiny, &FacePredictions { z_depth_m: z8, normals_cam: None }, Method::Rpg360, &p, &mut |_| {})
-        .unwrap_err();
+    let e = refine(
+        &tiny,
+        &FacePredictions { z_depth_m: z8, normals_cam: None, per_face_affine: false },
+        Method::Rpg360,
+        &p,
+        &mut |_| {},
+    )
+    .unwrap_err();
     assert!(e.to_string().contains("too small for the solver's 3 levels"), "{e}");
     let bad = RefineParams { neighbours: 0, ..Default::default() };
     let e = refine(&c.rgb, &c.exact, Method::Rpg360, &bad, &mut |_| {}).unwrap_err();
@@ -293,21 +323,22 @@ fn refine_cli_reports_bad_input() {
 }
 
 /// Issue 12: faces without model normals (every model users run today). With the paper's
-/// weights and free λ, rpg360 fell well below seam alignment here; with plane-fit normals and
-/// the depth-only regime (`RefineParams::effective`) it must be no worse than seam, and better
-/// where the model is noisy.
+/// weights and free λ, rpg360 fell well below seam alignment here; starting from the per-face
+/// affine correction, with plane-fit normals, the depth-only regime (`RefineParams::effective`)
+/// and the noise guard, it must be no worse than the paper's seam alignment, and better where
+/// the model is noisy or offsets each face.
 #[test]
 fn depth_only_rpg360_is_no_worse_than_seam_and_better_on_noisy_faces() {
     let opts = EvalOptions::default();
     let params = RefineParams::default();
-    for (errors, must_beat) in [("default", false), ("noisy", true)] {
+    for (errors, must_beat) in [("default", false), ("noisy", true), ("offset", true)] {
         let c = case(1, 256);
         let sim = simulate_model(
             &RoomScene::random(1).render_faces(CubeFace::new(64).unwrap()),
             &ModelErrors::preset(errors).unwrap(),
             1,
         );
-        let preds = FacePredictions { z_depth_m: sim.z_depth_m, normals_cam: None };
+        let preds = FacePredictions { z_depth_m: sim.z_depth_m, normals_cam: None, per_face_affine: false };
         let seam = refine(&c.rgb, &preds, Method::Seam, &params, &mut |_| {}).unwrap();
         let rpg = refine(&c.rgb, &preds, Method::Rpg360, &params, &mut |_| {}).unwrap();
         let [ms, mr] = [&seam, &rpg].map(|r| evaluate_depth(&r.radial_depth_m, &c.gt, &opts).unwrap());
@@ -322,9 +353,13 @@ fn depth_only_rpg360_is_no_worse_than_seam_and_better_on_noisy_faces() {
         if must_beat {
             assert!(mr.iou > ms.iou, "{errors}: IoU rpg360 {} vs seam {}", mr.iou, ms.iou);
         }
-        // λ stays at the seam alignment without model normals.
+        // rpg360 starts from the per-face affine correction (seam has none: the paper's scales);
+        // λ stays at its seam alignment without model normals.
+        let ab = rpg.face_affine.expect("depth-only rpg360 fits the per-face affine");
+        assert!(ab.iter().all(|[a, b]| *a > 0.0 && b.is_finite()), "{ab:?}");
+        assert!(seam.face_affine.is_none());
         for c in 0..6 {
-            let rel = (rpg.scales_final[c] / seam.scales_aligned[c] - 1.0).abs();
+            let rel = (rpg.scales_final[c] / rpg.scales_aligned[c] - 1.0).abs();
             assert!(rel < 1e-5, "{errors}: λ_{c} moved by {rel}");
         }
         // The normals are plane fits, not per-pixel differences of the noise: mostly near the truth.
@@ -355,13 +390,14 @@ fn relative_and_disparity_faces_become_depth() {
         let (z, fit) = faces_to_metric(raw, kind, Some(-scene.room_min.y)).unwrap();
         let fit = fit.unwrap();
         assert!(!fit.camera_height_assumed);
-        let preds = FacePredictions { z_depth_m: z, normals_cam: None };
+        let preds = FacePredictions { z_depth_m: z, normals_cam: None, per_face_affine: true };
         let seam = refine(&gt.rgb, &preds, Method::Seam, &RefineParams::default(), &mut |_| {}).unwrap();
         let m = evaluate_depth(&seam.radial_depth_m, &gt.radial_depth_m, &opts).unwrap();
         assert!(m.f_score > 85.0 && m.abs_rel < 0.04, "{kind}: seam F {:.1} AbsRel {:.3}", m.f_score, m.abs_rel);
         let rpg = refine(&gt.rgb, &preds, Method::Rpg360, &RefineParams::default(), &mut |_| {}).unwrap();
         let r = evaluate_depth(&rpg.radial_depth_m, &gt.radial_depth_m, &opts).unwrap();
         assert!(r.f_score >= m.f_score - 0.5, "{kind}: rpg360 F {:.1} vs seam {:.1}", r.f_score, m.f_score);
+        assert!(rpg.face_affine.is_none(), "{kind}: faces already affine-aligned get no second fit");
     }
     // The CLI: raw disparity faces with --face-kind disparity.
     let dir = std::env::temp_dir().join(format!("rpg360-facekind-{}", std::process::id()));

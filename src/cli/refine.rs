@@ -190,7 +190,7 @@ pub fn read_faces(dir: &Path) -> CliResult<FacePredictions> {
             )))
         }
     };
-    Ok(FacePredictions { z_depth_m: to_set(depth), normals_cam })
+    Ok(FacePredictions { z_depth_m: to_set(depth), normals_cam, per_face_affine: false })
 }
 
 fn to_set<T: Clone>(v: Vec<Image<T>>) -> FaceSet<T> {
@@ -212,10 +212,10 @@ pub fn refine_command(args: RefineArgs) -> CliResult<()> {
         )));
     }
     let params = args.solver.params();
-    let FacePredictions { z_depth_m, normals_cam } = preds;
+    let FacePredictions { z_depth_m, normals_cam, .. } = preds;
     let (z_depth_m, affine) =
         faces_to_metric(z_depth_m, args.face_kind, params.camera_height_m).map_err(rpg360::Error::from)?;
-    let preds = FacePredictions { z_depth_m, normals_cam };
+    let preds = FacePredictions { z_depth_m, normals_cam, per_face_affine: affine.is_some() };
     if let Some(fit) = &affine {
         eprintln!(
             "{} faces aligned per face (affine) and scaled to a camera height of {} m{}",
@@ -281,6 +281,7 @@ pub fn write_refine_outputs(
         "backend_reason": result.backend_reason,
         "aligned": result.scales_aligned,
         "final": result.scales_final,
+        "face_affine": result.face_affine,
         "invalid_face_pixels": result.invalid_face_pixels,
         "face_kind": affine.map_or(FaceKind::Metric, |a| a.kind),
         "affine": affine,

@@ -149,34 +149,9 @@ pub fn faces_to_metric(
         return Ok((input, None));
     }
     let raw = &input;
-    let face_size = face_size_of(raw)?;
     check_faces(raw, kind)?;
-    let mut values: Vec<f32> = raw.iter().flat_map(|f| f.pixels.iter().copied()).filter(|v| v.is_finite()).collect();
-    let centre = median_f32(&mut values);
-    let mut dev: Vec<f32> = values.iter().map(|v| (v - centre).abs()).collect();
-    let spread = median_f32(&mut dev).max(f32::MIN_POSITIVE);
+    let Fitted { a, b, centre, spread, global_shift, pairs } = fit_faces(raw, kind)?;
     let norm = |y: f32| ((y - centre) / spread) as f64;
-
-    let width = (4 * face_size).clamp(8, WORK_WIDTH_MAX);
-    let grid = ErpGrid::from_width(width)?;
-    let (w, h) = (grid.width(), grid.height());
-    let Samples { y, face, rho } = sample_faces(raw, grid, &norm)?;
-    let pairs = seam_pairs(&y, &face, w, h);
-    if pairs.len() < 12 {
-        return Err(SolveError::BadFaces {
-            face: None,
-            why: format!("only {} usable seam pixel pairs; the faces are too small or mostly invalid", pairs.len()),
-        });
-    }
-    let sigma: [f64; 6] = std::array::from_fn(|c| {
-        let ys: Vec<f64> = raw[c].pixels.iter().filter(|v| v.is_finite()).map(|&v| norm(v)).collect();
-        let mean = ys.iter().sum::<f64>() / ys.len().max(1) as f64;
-        (ys.iter().map(|y| (y - mean) * (y - mean)).sum::<f64>() / ys.len().max(1) as f64).sqrt()
-    });
-    let (a, b) = fit_affine(&pairs, &sigma);
-    let x_hat: Vec<f64> = (0..y.len()).map(|k| a[face[k]] * y[k] + b[face[k]]).collect();
-    let global_shift = find_global_shift(&x_hat, &rho, &pairs, kind);
-
     // The faces in aligned z (unit scale), then metres from the floor under the camera.
     let to_z = |c: usize, value: f32| -> f32 {
         if !value.is_finite() {
@@ -223,10 +198,212 @@ pub fn faces_to_metric(
         metric_scale,
         camera_height_m: height,
         camera_height_assumed: assumed,
-        seam_pairs: pairs.len(),
+        seam_pairs: pairs,
         masked_pixels: masked,
     };
     Ok((faces, Some(fit)))
+}
+
+/// The per-face affine maps of relative or disparity faces in normalised model units, and the
+/// global shift from the geometry.
+struct Fitted {
+    a: [f64; 6],
+    b: [f64; 6],
+    centre: f32,
+    spread: f32,
+    global_shift: f64,
+    pairs: usize,
+}
+
+fn fit_faces(raw: &FaceSet<f32>, kind: FaceKind) -> Result<Fitted, SolveError> {
+    let face_size = face_size_of(raw)?;
+    let mut values: Vec<f32> = raw.iter().flat_map(|f| f.pixels.iter().copied()).filter(|v| v.is_finite()).collect();
+    if values.is_empty() {
+        return Err(SolveError::BadFaces { face: None, why: "no face has a finite value".into() });
+    }
+    let centre = median_f32(&mut values);
+    let mut dev: Vec<f32> = values.iter().map(|v| (v - centre).abs()).collect();
+    let spread = median_f32(&mut dev).max(f32::MIN_POSITIVE);
+    let norm = |y: f32| ((y - centre) / spread) as f64;
+
+    let width = (4 * face_size).clamp(8, WORK_WIDTH_MAX);
+    let grid = ErpGrid::from_width(width)?;
+    let (w, h) = (grid.width(), grid.height());
+    let Samples { y, face, rho } = sample_faces(raw, grid, &norm)?;
+    let pairs = seam_pairs(&y, &face, w, h);
+    if pairs.len() < 12 {
+        return Err(SolveError::BadFaces {
+            face: None,
+            why: format!("only {} usable seam pixel pairs; the faces are too small or mostly invalid", pairs.len()),
+        });
+    }
+    let sigma: [f64; 6] = std::array::from_fn(|c| {
+        let ys: Vec<f64> = raw[c].pixels.iter().filter(|v| v.is_finite()).map(|&v| norm(v)).collect();
+        let mean = ys.iter().sum::<f64>() / ys.len().max(1) as f64;
+        (ys.iter().map(|y| (y - mean) * (y - mean)).sum::<f64>() / ys.len().max(1) as f64).sqrt()
+    });
+    let (a, b) = fit_affine(&pairs, &sigma);
+    let x_hat: Vec<f64> = (0..y.len()).map(|k| a[face[k]] * y[k] + b[face[k]]).collect();
+    let global_shift = find_global_shift(&x_hat, &rho, &pairs, kind);
+    Ok(Fitted { a, b, centre, spread, global_shift, pairs: pairs.len() })
+}
+
+/// Metric z-depth faces without model normals, corrected per face by an affine map z ↦ α_c·z + β_c
+/// from the seams (a model's per-face scale *and* offset, which the paper's scale-only seam
+/// alignment cannot undo). Seams leave one global affine map free, and a face whose depth is
+/// (nearly) constant, a floor or ceiling seen head-on, leaves its own α/β trade-off free: a
+/// weak ridge on the offsets settles both toward pure scales (no offset unless the seams ask for
+/// one), and the geometric mean over the faces of (median corrected z / median input z) is one,
+/// as Σ ln λ_c = 0 in the seam alignment. Returns the corrected faces and the per-face (α_c, β_c)
+/// (β in metres).
+pub fn metric_faces_affine(input: FaceSet<f32>) -> Result<(FaceSet<f32>, [[f32; 2]; 6]), SolveError> {
+    let face_size = face_size_of(&input)?;
+    let mut values: Vec<f32> =
+        input.iter().flat_map(|f| f.pixels.iter().copied()).filter(|v| v.is_finite() && *v > 0.0).collect();
+    if values.len() < 12 {
+        return Err(SolveError::BadFaces { face: None, why: "no face has a positive depth".into() });
+    }
+    let centre = median_f32(&mut values) as f64;
+    let norm = |z: f32| if z > 0.0 { z as f64 / centre } else { f64::NAN };
+    let width = (4 * face_size).clamp(8, WORK_WIDTH_MAX);
+    let grid = ErpGrid::from_width(width)?;
+    let (w, h) = (grid.width(), grid.height());
+    let Samples { y, face, .. } = sample_faces(&input, grid, &norm)?;
+    let pairs = line_extrapolated(seam_pairs(&y, &face, w, h), &y);
+    if pairs.len() < 12 {
+        return Err(SolveError::BadFaces {
+            face: None,
+            why: format!("only {} usable seam pixel pairs; the faces are too small or mostly invalid", pairs.len()),
+        });
+    }
+    // (The kink search that sets the global shift of relative faces gave F 1–13 points less
+    // here, on every error model of `cargo bench --bench refine`: metric faces have no shift to
+    // find, only per-face offsets that average out.)
+    // The gauge weights each face by the spread of its depth: a constant face (a ceiling seen
+    // head-on) must not take the scale, or every other face collapses to one constant depth,
+    // which fits every seam exactly (the cube).
+    let sigma: [f64; 6] = std::array::from_fn(|c| {
+        let ys: Vec<f64> = input[c].pixels.iter().map(|&v| norm(v)).filter(|v| v.is_finite()).collect();
+        let mean = ys.iter().sum::<f64>() / ys.len().max(1) as f64;
+        (ys.iter().map(|y| (y - mean) * (y - mean)).sum::<f64>() / ys.len().max(1) as f64).sqrt()
+    });
+    let (a, b) = fit_metric_affine(&pairs, &sigma);
+    let mut alpha = a;
+    let mut beta: [f64; 6] = std::array::from_fn(|c| b[c] * centre);
+    let mut log_ratio = 0.0;
+    let mut faces_used = 0;
+    for c in 0..6 {
+        let mut z: Vec<f32> = input[c].pixels.iter().copied().filter(|v| v.is_finite() && *v > 0.0).collect();
+        if z.is_empty() {
+            continue;
+        }
+        let m = median_f32(&mut z) as f64;
+        let corrected = alpha[c] * m + beta[c];
+        if corrected > 0.0 {
+            log_ratio += (corrected / m).ln();
+            faces_used += 1;
+        }
+    }
+    if faces_used == 0 {
+        return Err(SolveError::BadFaces {
+            face: None,
+            why: "the per-face affine fit left no face with a positive depth".into(),
+        });
+    }
+    let k = (-log_ratio / faces_used as f64).exp();
+    alpha.iter_mut().for_each(|v| *v *= k);
+    beta.iter_mut().for_each(|v| *v *= k);
+    let faces: FaceSet<f32> = std::array::from_fn(|c| {
+        input[c].map(|&z| {
+            let out = alpha[c] * z as f64 + beta[c];
+            if z.is_finite() && out > 0.0 && out.is_finite() {
+                out as f32
+            } else {
+                f32::NAN
+            }
+        })
+    });
+    Ok((faces, std::array::from_fn(|c| [alpha[c] as f32, beta[c] as f32])))
+}
+
+/// Each side of each seam pair extrapolated to the seam by a least-squares line through its 8
+/// pixels instead of its last two: with noisy depth the two-pixel estimate (1.5·σ of noise)
+/// biases the fitted α_c toward zero (errors in the variables), which pulls every face toward
+/// one constant depth; eight pixels cut that noise to 0.7·σ.
+fn line_extrapolated(mut pairs: Vec<Pair>, y: &[f64]) -> Vec<Pair> {
+    // Positions t = −7.5 … −0.5 on face a (the seam at 0); face b mirrors them.
+    let t: [f64; SIDE] = std::array::from_fn(|k| k as f64 - SIDE as f64 + 0.5);
+    let mean_t = t.iter().sum::<f64>() / SIDE as f64;
+    let stt: f64 = t.iter().map(|x| (x - mean_t) * (x - mean_t)).sum();
+    // ŷ(0) = ȳ − t̄·slope = Σ w_k y_k.
+    let w: [f64; SIDE] = std::array::from_fn(|k| 1.0 / SIDE as f64 - mean_t * (t[k] - mean_t) / stt);
+    for p in &mut pairs {
+        p.ya = (0..SIDE).map(|k| w[k] * y[p.px[k]]).sum();
+        p.yb = (0..SIDE).map(|k| w[k] * y[p.px[STENCIL - 1 - k]]).sum();
+    }
+    pairs
+}
+
+/// Relative weight of the ridge on the metric offsets b_c (per face, against the total seam
+/// weight): small enough that a determined offset moves by a fraction of a percent, large enough
+/// to settle the directions no seam determines.
+const OFFSET_RIDGE: f64 = 1e-2;
+
+/// Robust fit of a_a·ya + b_a = a_b·yb + b_b (y = z / median z) with Σ a_c·σ_c = Σ σ_c (σ_c the
+/// spread of face c's y) and a ridge on b; residuals are relative (divided by the pair's mean y).
+fn fit_metric_affine(pairs: &[Pair], sigma: &[f64; 6]) -> ([f64; 6], [f64; 6]) {
+    let sigma_sum: f64 = sigma.iter().sum::<f64>().max(1e-12);
+    let scale: Vec<f64> = pairs.iter().map(|p| 1.0 / (0.5 * (p.ya + p.yb)).max(1e-3).powi(2)).collect();
+    let solve = |weights: &[f64]| -> ([f64; 6], [f64; 6]) {
+        const N: usize = 13;
+        let mut m = vec![vec![0.0; N]; N];
+        let mut rhs = vec![0.0; N];
+        for ((p, &wgt), &s) in pairs.iter().zip(weights).zip(&scale) {
+            let mut g = [0.0f64; 12];
+            g[p.a] += p.ya;
+            g[6 + p.a] += 1.0;
+            g[p.b] -= p.yb;
+            g[6 + p.b] -= 1.0;
+            for r in 0..12 {
+                if g[r] == 0.0 {
+                    continue;
+                }
+                for c in 0..12 {
+                    m[r][c] += wgt * s * g[r] * g[c];
+                }
+            }
+        }
+        let total: f64 = weights.iter().zip(&scale).map(|(w, s)| w * s).sum::<f64>().max(1.0);
+        for c in 0..6 {
+            m[c][c] += total * 1e-9;
+            rhs[c] += total * 1e-9;
+            m[6 + c][6 + c] += total * OFFSET_RIDGE;
+            m[c][12] = sigma[c];
+            m[12][c] = sigma[c];
+        }
+        rhs[12] = sigma_sum;
+        let x = solve_dense(m, rhs);
+        (std::array::from_fn(|c| x[c]), std::array::from_fn(|c| x[6 + c]))
+    };
+    let mut weights = vec![1.0; pairs.len()];
+    let (mut a, mut b) = solve(&weights);
+    for _ in 0..30 {
+        let residual = |p: &Pair| (a[p.a] * p.ya + b[p.a] - a[p.b] * p.yb - b[p.b]) / (0.5 * (p.ya + p.yb)).max(1e-3);
+        let mut abs_res: Vec<f64> = pairs.iter().map(|p| residual(p).abs()).collect();
+        let mad = median_f64(&mut abs_res);
+        let c = (2.385 * 1.4826 * mad).max(1e-4);
+        for (wgt, p) in weights.iter_mut().zip(pairs) {
+            let e = residual(p) / c;
+            *wgt = 1.0 / (1.0 + e * e);
+        }
+        let (na, nb) = solve(&weights);
+        let change = na.iter().zip(&a).chain(nb.iter().zip(&b)).map(|(x, y)| (x - y).abs()).fold(0.0, f64::max);
+        (a, b) = (na, nb);
+        if change < 1e-9 {
+            break;
+        }
+    }
+    (a, b)
 }
 
 /// The normalised model output per ERP pixel, bilinear within its face (NaN where a neighbour
@@ -515,6 +692,41 @@ mod tests {
             let (med, p95) = (rel[rel.len() / 2], rel[rel.len() * 95 / 100]);
             assert!(med < 0.01 && p95 < 0.05, "{kind}: z/truth varies: median {med:.4}, p95 {p95:.4} ({fit:?})");
         }
+    }
+
+    /// Metric faces with a known scale and offset per face, z' = s_c·(z + o_c): the correction
+    /// takes out much of what the best scale-only model (dividing each face by its s_c) leaves.
+    /// (The offsets are shrunk toward zero by [`OFFSET_RIDGE`], and the scales follow.)
+    #[test]
+    fn metric_faces_lose_their_per_face_offsets() {
+        let scene = RoomScene::random(4);
+        let truth = scene.render_faces(CubeFace::new(96).unwrap()).z_depth_m;
+        let s = [1.3f32, 0.8, 1.1, 0.9, 1.5, 0.7];
+        let o = [0.3f32, -0.2, 0.0, 0.25, -0.3, 0.1];
+        let faces: FaceSet<f32> = std::array::from_fn(|c| truth[c].map(|z| s[c] * (z + o[c])));
+        let (z, ab) = metric_faces_affine(faces.clone()).unwrap();
+        let spread = |z: &FaceSet<f32>| {
+            let mut r: Vec<f32> = (0..6)
+                .flat_map(|c| z[c].pixels.iter().zip(&truth[c].pixels).map(|(a, b)| a / b).collect::<Vec<_>>())
+                .collect();
+            let k = median_f32(&mut r);
+            let mut rel: Vec<f32> = r.iter().map(|x| (x / k - 1.0).abs()).collect();
+            rel.sort_by(f32::total_cmp);
+            (rel[rel.len() / 2], rel[rel.len() * 95 / 100])
+        };
+        let oracle_scale_only: FaceSet<f32> = std::array::from_fn(|c| faces[c].map(|z| z / s[c]));
+        let ((med, p95), (med0, p95_0)) = (spread(&z), spread(&oracle_scale_only));
+        assert!(
+            med < 0.6 * med0 && p95 < 0.75 * p95_0,
+            "z/truth: median {med:.4}, p95 {p95:.4} vs scale-only {med0:.4}, {p95_0:.4} ({ab:?})"
+        );
+        // Exact metric faces stay as they are (within 2 %).
+        let (same, ab) = metric_faces_affine(truth.clone()).unwrap();
+        assert!(ab.iter().all(|[a, b]| (a - 1.0).abs() < 0.02 && b.abs() < 0.02), "{ab:?}");
+        assert!(spread(&same).1 < 0.02, "exact faces: {:?}", spread(&same));
+        // Too little to fit: a typed error, not a panic.
+        let empty: FaceSet<f32> = std::array::from_fn(|_| Image::filled(8, 8, f32::NAN));
+        assert!(metric_faces_affine(empty).is_err());
     }
 
     #[test]

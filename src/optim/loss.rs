@@ -285,7 +285,11 @@ mod tests {
         let scene = RoomScene::random(4);
         let rgb = scene.render_erp(grid).rgb;
         let faces = scene.render_faces(CubeFace::new(16).unwrap());
-        let preds = FacePredictions { z_depth_m: faces.z_depth_m, normals_cam: Some(faces.normals_cam) };
+        let preds = FacePredictions {
+            z_depth_m: faces.z_depth_m,
+            normals_cam: Some(faces.normals_cam),
+            per_face_affine: false,
+        };
         let params = RefineParams::default();
         let prepared = prepare(&rgb, &preds, &params, crate::optim::Method::Seam).unwrap();
         let problem = crate::optim::prepare::Problem::new(prepared, &[1.0; 6], &params).unwrap();

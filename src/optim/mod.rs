@@ -26,6 +26,7 @@ pub mod align;
 pub mod confidence;
 pub mod cpu;
 pub mod graph;
+pub mod guard;
 pub mod linalg;
 pub mod loss;
 mod par;
@@ -283,6 +284,9 @@ pub struct FacePredictions {
     pub z_depth_m: FaceSet<f32>,
     /// Optional unit normals in the face camera frame (x right, y down, z forward), toward the camera.
     pub normals_cam: Option<FaceSet<Vec3>>,
+    /// Whether the depth was already corrected per face by an affine map (relative and disparity
+    /// faces through [`affine::faces_to_metric`]): rpg360 then fits no other.
+    pub per_face_affine: bool,
 }
 
 /// Loss record of one level.
@@ -311,8 +315,13 @@ pub struct RefineResult {
     pub normals_world: Image<Vec3>,
     /// Confidence m at full resolution.
     pub confidence: Image<f32>,
-    /// Merged input depth D̄ (radial metres, before any scale).
+    /// Merged input depth D̄ (radial metres, before any scale; after the per-face affine
+    /// correction when `face_affine` is set).
     pub merged_depth_m: Image<f32>,
+    /// `rpg360` on metric faces without model normals: the per-face correction z ↦ α_c·z + β_c
+    /// (β in metres) from the seams that it starts from ([`affine::metric_faces_affine`]); `None`
+    /// otherwise, or when the fit was unusable (the faces are then used as they are).
+    pub face_affine: Option<[[f32; 2]; 6]>,
     /// Face index per pixel.
     pub face_index: Image<u8>,
     /// λ_c after seam alignment (1 for `naive`).
@@ -344,6 +353,19 @@ pub async fn refine_with<S: Solver, P: ProgressSink + ?Sized>(
     if progress.report(Stage::Prepare).await.is_break() {
         return Err(SolveError::Cancelled);
     }
+    // Without model normals, rpg360 starts from faces corrected per face by an affine map from
+    // the seams: a perspective model's per-face error is a scale *and* an offset, and the
+    // paper's scale-only alignment leaves the offset (issue 12, `cargo bench --bench refine`).
+    let corrected = match (method, &preds.normals_cam, preds.per_face_affine) {
+        (Method::Rpg360, None, false) => usable_affine(&preds.z_depth_m),
+        _ => None,
+    };
+    let (preds, face_affine) = match &corrected {
+        Some((faces, ab)) => {
+            (&FacePredictions { z_depth_m: faces.clone(), normals_cam: None, per_face_affine: true }, Some(*ab))
+        }
+        None => (preds, None),
+    };
     let mut prepared = prepare::prepare(rgb, preds, params, method)?;
     let full = &prepared.levels[prepared.levels.len() - 1];
     let (w, h) = (full.grid.width(), full.grid.height());
@@ -393,6 +415,7 @@ pub async fn refine_with<S: Solver, P: ProgressSink + ?Sized>(
         confidence: Image { width: w, height: h, pixels: full.confidence.clone() },
         merged_depth_m: Image { width: w, height: h, pixels: full.depth_bar.clone() },
         face_index: Image { width: w, height: h, pixels: full.face.clone() },
+        face_affine,
         scales_aligned,
         scales_final,
         levels,
@@ -401,6 +424,23 @@ pub async fn refine_with<S: Solver, P: ProgressSink + ?Sized>(
         backend_reason,
         prepare_seconds,
     })
+}
+
+/// The per-face affine correction of metric faces ([`affine::metric_faces_affine`]) when it is
+/// usable: every α_c positive and finite, and no face losing more than 1 % of its valid pixels to
+/// a non-positive corrected depth. Otherwise `None`, and the faces are used as they are.
+fn usable_affine(faces: &FaceSet<f32>) -> Option<(FaceSet<f32>, [[f32; 2]; 6])> {
+    let (corrected, ab) = affine::metric_faces_affine(faces.clone()).ok()?;
+    if !ab.iter().all(|[a, b]| a.is_finite() && *a > 0.0 && b.is_finite()) {
+        return None;
+    }
+    for (before, after) in faces.iter().zip(&corrected) {
+        let valid = |f: &Image<f32>| f.pixels.iter().filter(|z| z.is_finite() && **z > 0.0).count();
+        if valid(after) * 100 < valid(before) * 99 {
+            return None;
+        }
+    }
+    Some((corrected, ab))
 }
 
 /// [`refine_with`] on the CPU solver, synchronously (the CPU future is ready at once).

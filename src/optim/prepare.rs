@@ -39,6 +39,9 @@ pub struct Level {
     pub face: Vec<u8>,
     /// Grey level of the colour at this level (the graph's texture term).
     pub grey: Image<f32>,
+    /// Without model normals: the depth's noise level, the median relative plane-fit residual
+    /// of λ·D̄ ([`derive_normals_without_model`]); `None` with model normals.
+    pub noise_rel: Option<f32>,
 }
 
 impl Level {
@@ -278,6 +281,7 @@ pub fn prepare(
             confidence_sum,
             face: merged.face_index.pixels,
             grey: grey(&downsample_rgb(rgb, w, h)),
+            noise_rel: None,
         });
     }
     Ok(Prepared { levels, invalid_face_pixels: invalid, face_size, model_normals: preds.normals_cam.is_some() })
@@ -314,7 +318,39 @@ pub fn derive_normals_without_model(prepared: &mut Prepared, scales: &[f32; 6], 
         level.confidence_sum = conf.iter().sum::<f32>().max(1e-6);
         level.confidence = conf;
         level.normal_bar = normals;
+        level.noise_rel = noise_level_rel(&aligned, &level.valid, &level.face, w, h);
     }
+}
+
+/// Pixel noise of a depth map, relative: from the second differences along rows and columns,
+/// r = (D_i − (D_l + D_r)/2) / D_i within one face (var r = 1.5 σ² for independent noise σ; a
+/// plane's own curvature is negligible at pixel scale), σ̂ = 1.4826·median|r|/√1.5 (robust to
+/// the depth edges). `None` when too few pixels qualify.
+pub fn noise_level_rel(depth: &[f32], valid: &[bool], face: &[u8], width: usize, height: usize) -> Option<f32> {
+    let mut r = Vec::with_capacity(2 * depth.len());
+    let ok = |i: usize| valid[i] && depth[i] > 0.0 && depth[i].is_finite();
+    for v in 0..height {
+        for u in 0..width {
+            let i = v * width + u;
+            if !ok(i) {
+                continue;
+            }
+            let (l, rr) = (v * width + (u + width - 1) % width, v * width + (u + 1) % width);
+            if ok(l) && ok(rr) && face[l] == face[i] && face[rr] == face[i] {
+                r.push(((depth[i] - 0.5 * (depth[l] + depth[rr])) / depth[i]).abs());
+            }
+            if v >= 1 && v + 1 < height {
+                let (up, dn) = (i - width, i + width);
+                if ok(up) && ok(dn) && face[up] == face[i] && face[dn] == face[i] {
+                    r.push(((depth[i] - 0.5 * (depth[up] + depth[dn])) / depth[i]).abs());
+                }
+            }
+        }
+    }
+    if r.len() < 16 {
+        return None;
+    }
+    Some(1.4826 * super::linalg::median(&mut r, f32::total_cmp) / 1.5f32.sqrt())
 }
 
 /// What the solver runs on: the prepared levels, each with its neighbour graph (built once the

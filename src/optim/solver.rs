@@ -274,7 +274,8 @@ pub async fn drive<K: LevelKernels, P: ProgressSink + ?Sized>(
         vars = Some((v, level));
     }
     let (v, finest) = vars.ok_or(SolveError::Internal("a problem without levels"))?;
-    let FinalVars { depth_m, normals, scales } = kernels.read(&v, finest).await?;
+    let FinalVars { mut depth_m, normals, scales } = kernels.read(&v, finest).await?;
+    super::guard::guard_depth(&mut depth_m, finest, &scales);
     let normals = normals.iter().zip(&finest.dirs).map(|(n, s)| n.normalize_or(-*s)).collect();
     Ok(SolveOutput { depth_m, normals, scales, levels: logs, backend: K::BACKEND, backend_reason: String::new() })
 }

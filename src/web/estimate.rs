@@ -297,11 +297,11 @@ pub async fn refine_faces_with(
         return Err(sink.stop_error(cancelled()));
     }
     let rgb = panorama_from_js(&image, opts.max_pixels)?;
-    let FacePredictions { z_depth_m, normals_cam } =
+    let FacePredictions { z_depth_m, normals_cam, .. } =
         predictions_from_js("refineFacesWith", &depth_faces, normal_faces.as_deref())?;
     let kind = opts.face_kind.unwrap_or(FaceKind::Metric);
-    let z_depth_m = faces_to_metric(z_depth_m, kind, opts.params.camera_height_m).map_err(lib_err)?.0;
-    let preds = FacePredictions { z_depth_m, normals_cam };
+    let (z_depth_m, fit) = faces_to_metric(z_depth_m, kind, opts.params.camera_height_m).map_err(lib_err)?;
+    let preds = FacePredictions { z_depth_m, normals_cam, per_face_affine: fit.is_some() };
     let backend = open_backend(opts.method, opts.backend).await?;
     let r = match refine_with(&backend, &rgb, &preds, opts.method, &opts.params, &mut sink).await {
         Ok(r) => r,

@@ -223,7 +223,7 @@ pub(crate) fn predictions_from_js(
             }))
         }
     };
-    Ok(FacePredictions { z_depth_m, normals_cam })
+    Ok(FacePredictions { z_depth_m, normals_cam, per_face_affine: false })
 }
 
 /// The result of the pipeline (`estimateDepth`, `refineFacesWith`, `runPanorama`, `refineFaces`).
