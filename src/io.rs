@@ -47,6 +47,17 @@ pub fn decode_panorama(bytes: &[u8]) -> Result<Image<[f32; 3]>, IoError> {
     Ok(rgb_from_dynamic(img))
 }
 
+/// Width and height of a PNG or JPEG from its header alone (nothing is decoded).
+pub fn panorama_size(bytes: &[u8]) -> Result<(usize, usize), IoError> {
+    let reader =
+        ImageReader::new(Cursor::new(bytes)).with_guessed_format().map_err(|e| IoError::Decode(e.to_string()))?;
+    if reader.format().is_none() {
+        return Err(IoError::Decode("the bytes are not a PNG or JPEG file".into()));
+    }
+    let (w, h) = reader.into_dimensions().map_err(|e| IoError::Decode(e.to_string()))?;
+    Ok((w as usize, h as usize))
+}
+
 /// Decodes any supported image (no size check), with limits against decompression bombs.
 pub fn decode_any(bytes: &[u8]) -> Result<image::DynamicImage, IoError> {
     let mut reader =

@@ -120,3 +120,77 @@ fn setup_shares_the_cache_of_fetch_model_and_replaces_a_corrupt_copy() {
     assert!(std::fs::read(dir.join("fastdepth.onnx")).unwrap() == bytes, "setup did not restore the verified file");
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// `rpg360 batch` (issue 17): a folder with a good panorama and a broken file goes on past the
+/// bad one, records it with its code, resumes without redoing finished items, redoes an item
+/// whose result was left unfinished, and `--shard I/N` splits the folder without overlap.
+#[test]
+fn batch_runs_a_folder_resumably_and_in_shards() {
+    let assets = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/assets/panoramas");
+    let dir = tmp("batch");
+    let input = dir.join("in");
+    std::fs::create_dir_all(&input).unwrap();
+    std::fs::copy(assets.join("da2_a3.png"), input.join("room.png")).unwrap();
+    std::fs::write(input.join("broken.jpg"), b"\xff\xd8\xff\xe0 truncated").unwrap();
+    std::fs::write(input.join("notes.txt"), b"not a panorama").unwrap();
+    let out = dir.join("out");
+    let batch = |extra: &[&str]| {
+        let mut args = vec!["batch", "--in", s(&input), "--out", s(&out), "--face-size", "64"];
+        args.extend_from_slice(&["--iterations", "10,5,2"]);
+        args.extend_from_slice(extra);
+        bin().args(&args).output().unwrap()
+    };
+    let summary =
+        |name: &str| -> serde_json::Value { serde_json::from_slice(&std::fs::read(out.join(name)).unwrap()).unwrap() };
+    let o = batch(&[]);
+    let e = String::from_utf8_lossy(&o.stderr);
+    assert!(!o.status.success() && !e.contains("panicked"), "{e}");
+    assert!(e.contains("broken.jpg: FAILED") && e.contains("room.png: done"), "{e}");
+    let s1 = summary("batch-summary.json");
+    assert_eq!((s1["done"].as_u64(), s1["failed"].as_u64(), s1["skipped"].as_u64()), (Some(1), Some(1), Some(0)));
+    assert_eq!(s1["panoramas_in_folder"], 2, "notes.txt is not a panorama");
+    assert_eq!(s1["failures"][0]["file"], "broken.jpg");
+    assert_eq!(s1["failures"][0]["code"], "BAD_IMAGE");
+    assert_eq!(s1["finished"], true);
+    for f in ["depth.npy", "depth16.png", "points.ply", "scene.glb", "run.json", "done.json", "faces/depth_0.npy"] {
+        assert!(out.join("room.png").join(f).exists(), "{f} missing");
+    }
+    assert!(!out.join(".room.png.partial").exists());
+
+    // A rerun skips the finished item and still reports the bad one.
+    let o = batch(&[]);
+    let e = String::from_utf8_lossy(&o.stderr);
+    assert!(e.contains("room.png: already finished, skipped"), "{e}");
+    assert_eq!(summary("batch-summary.json")["skipped"], 1);
+
+    // Other settings are another result: the item is redone.
+    let o = batch(&["--method", "seam"]);
+    assert!(String::from_utf8_lossy(&o.stderr).contains("room.png: done"));
+
+    // A crash mid-item leaves a partial folder and no done.json: the item is redone.
+    std::fs::remove_file(out.join("room.png/done.json")).unwrap();
+    std::fs::create_dir_all(out.join(".room.png.partial")).unwrap();
+    let o = batch(&["--method", "seam"]);
+    assert!(String::from_utf8_lossy(&o.stderr).contains("room.png: done"));
+    assert!(!out.join(".room.png.partial").exists() && out.join("room.png/done.json").exists());
+
+    // Shards: every panorama in exactly one of 0/2 and 1/2.
+    let mut seen = Vec::new();
+    for shard in ["0/2", "1/2"] {
+        let _ = batch(&["--method", "seam", "--shard", shard]);
+        let name = format!("batch-summary-{}-of-2.json", &shard[..1]);
+        let s = summary(&name);
+        for item in s["items"].as_array().unwrap() {
+            seen.push(item["file"].as_str().unwrap().to_string());
+        }
+    }
+    seen.sort();
+    assert_eq!(seen, ["broken.jpg", "room.png"]);
+    // Usage errors are clear.
+    let o = bin().args(["batch", "--in", s(&input), "--out", s(&out), "--shard", "2/2"]).output().unwrap();
+    assert!(!o.status.success() && String::from_utf8_lossy(&o.stderr).contains("0 ≤ I < N"));
+    let empty = dir.join("empty");
+    std::fs::create_dir_all(&empty).unwrap();
+    let o = bin().args(["batch", "--in", s(&empty), "--out", s(&out)]).output().unwrap();
+    assert!(String::from_utf8_lossy(&o.stderr).contains("no .png, .jpg or .jpeg panoramas"));
+}

@@ -12,8 +12,10 @@ use rpg360::metrics::{evaluate_depth, EvalOptions};
 use rpg360::synth::{simulate_model, ModelErrors, RoomScene};
 use rpg360::CubeFace;
 
+mod batch;
 mod refine;
 mod run;
+use batch::{batch_command, BatchArgs};
 use refine::{refine_command, RefineArgs};
 use run::{run_command, setup_command, RunArgs, SetupArgs};
 
@@ -100,6 +102,9 @@ enum Command {
     Setup(SetupArgs),
     /// The full pipeline: panorama → faces → depth model → merge → align → optimise → exports.
     Run(RunArgs),
+    /// `run` on every panorama of a folder (a tour): resumable, one bad file does not stop it,
+    /// `--shard I/N` splits a folder over N machines; writes OUT/NAME/ per panorama and a summary.
+    Batch(BatchArgs),
     /// Evaluate a predicted depth map against ground truth; prints one JSON object.
     Eval {
         /// Predicted radial depth (.npy float32 metres, or uint16 PNG millimetres).
@@ -175,6 +180,7 @@ fn run(command: Command) -> CliResult<()> {
         Command::Refine(args) => refine_command(args)?,
         Command::Setup(args) => setup_command(args)?,
         Command::Run(args) => run_command(args)?,
+        Command::Batch(args) => batch_command(args)?,
         Command::Synth { seed, width, out, faces, face_size, exact } => {
             let grid = ErpGrid::from_width(width).map_err(rpg360::Error::from)?;
             let r = RoomScene::random(seed).render_erp(grid);

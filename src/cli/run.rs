@@ -120,24 +120,15 @@ fn parse_meaning(s: &str) -> Result<OutputMeaning, String> {
     }
 }
 
-/// Arguments of `rpg360 run`.
-#[derive(Args, Debug)]
-pub struct RunArgs {
-    /// The panorama (PNG/JPEG, width = 2 × height).
-    #[arg(long)]
-    image: PathBuf,
+/// Which model to run and, for one the manifest does not know, its facts (`run` and `batch`).
+#[derive(Args, Debug, Clone)]
+pub struct ModelArgs {
     /// An ONNX depth model file.
     #[arg(long, conflicts_with = "model_id")]
     model: Option<PathBuf>,
     /// A model from models-manifest.json cached by `rpg360 setup` (default fastdepth).
     #[arg(long)]
     model_id: Option<String>,
-    /// Output folder (created if missing).
-    #[arg(long)]
-    out: PathBuf,
-    /// Cube face size (default width / 4).
-    #[arg(long)]
-    face_size: Option<usize>,
     /// For a model not in the manifest: input side is a multiple of N.
     #[arg(long)]
     input_multiple: Option<usize>,
@@ -156,6 +147,22 @@ pub struct RunArgs {
     /// What the model's output means: metric_depth, relative_depth or disparity.
     #[arg(long, value_parser = parse_meaning)]
     output_meaning: Option<OutputMeaning>,
+}
+
+/// Arguments of `rpg360 run`.
+#[derive(Args, Debug)]
+pub struct RunArgs {
+    /// The panorama (PNG/JPEG, width = 2 × height).
+    #[arg(long)]
+    image: PathBuf,
+    #[command(flatten)]
+    model: ModelArgs,
+    /// Output folder (created if missing).
+    #[arg(long)]
+    out: PathBuf,
+    /// Cube face size (default width / 4).
+    #[arg(long)]
+    face_size: Option<usize>,
     #[command(flatten)]
     solver: SolverArgs,
 }
@@ -171,7 +178,7 @@ fn fixed_size(s: &str) -> CliResult<[usize; 2]> {
     }
 }
 
-fn load_model_bytes(args: &RunArgs) -> CliResult<(Vec<u8>, PathBuf)> {
+fn load_model_bytes(args: &ModelArgs) -> CliResult<(Vec<u8>, PathBuf)> {
     if let Some(p) = &args.model {
         return Ok((read(p)?, p.clone()));
     }
@@ -186,47 +193,105 @@ fn load_model_bytes(args: &RunArgs) -> CliResult<(Vec<u8>, PathBuf)> {
     Ok((read(&path)?, path))
 }
 
+/// A model's bytes and resolved facts, loaded once; [`LoadedModel::for_face_size`] builds (and
+/// keeps) the runnable model per face size.
+pub struct LoadedModel {
+    bytes: Vec<u8>,
+    /// Where the model came from.
+    pub path: PathBuf,
+    spec: rpg360::model::ModelSpec,
+    /// The model file's sha256.
+    pub sha256: String,
+    by_face_size: Vec<(usize, DepthModel)>,
+}
+
+impl LoadedModel {
+    /// Reads and resolves the model that `args` name.
+    pub fn open(args: &ModelArgs) -> CliResult<Self> {
+        let (bytes, path) = load_model_bytes(args)?;
+        let facts = ModelFacts {
+            multiple_of: args.input_multiple,
+            fixed_size: args.input_size.as_deref().map(fixed_size).transpose()?,
+            normalisation: match (args.input_scale, args.input_mean, args.input_std) {
+                (None, None, None) => None,
+                (s, m, d) => Some((s.unwrap_or(1.0 / 255.0), m.unwrap_or([0.0; 3]), d.unwrap_or([1.0; 3]))),
+            },
+            meaning: args.output_meaning,
+        };
+        let manifest = Manifest::bundled();
+        let (spec, sha256) = in_file(&path, resolve_spec(&bytes, &manifest, &facts))?;
+        Ok(Self { bytes, path, spec, sha256, by_face_size: Vec::new() })
+    }
+
+    /// The model's name.
+    pub fn name(&self) -> &str {
+        &self.spec.name
+    }
+
+    /// The runnable model for faces of `face_size` (loaded on first use).
+    pub fn for_face_size(&mut self, face_size: usize) -> CliResult<&DepthModel> {
+        if let Some(k) = self.by_face_size.iter().position(|(f, _)| *f == face_size) {
+            return Ok(&self.by_face_size[k].1);
+        }
+        let t = std::time::Instant::now();
+        let model =
+            in_file(&self.path, DepthModel::load(&self.bytes, self.spec.clone(), self.sha256.clone(), face_size))?;
+        eprintln!(
+            "loaded {} (input {:?}) in {:.2} s",
+            model.spec().name,
+            model.input_size(),
+            t.elapsed().as_secs_f64()
+        );
+        self.by_face_size.push((face_size, model));
+        Ok(&self.by_face_size.last().expect("just pushed").1)
+    }
+}
+
 pub fn run_command(args: RunArgs) -> CliResult<()> {
     args.solver.backend_choice()?;
     let rgb = in_file(&args.image, rio::decode_panorama(&read(&args.image)?))?;
     let face_size = args.face_size.unwrap_or(rgb.width / 4);
-    let (bytes, model_path) = load_model_bytes(&args)?;
-    let facts = ModelFacts {
-        multiple_of: args.input_multiple,
-        fixed_size: args.input_size.as_deref().map(fixed_size).transpose()?,
-        normalisation: match (args.input_scale, args.input_mean, args.input_std) {
-            (None, None, None) => None,
-            (s, m, d) => Some((s.unwrap_or(1.0 / 255.0), m.unwrap_or([0.0; 3]), d.unwrap_or([1.0; 3]))),
-        },
-        meaning: args.output_meaning,
-    };
-    let manifest = Manifest::bundled();
-    let (spec, sha) = in_file(&model_path, resolve_spec(&bytes, &manifest, &facts))?;
-    let t = std::time::Instant::now();
-    let model = in_file(&model_path, DepthModel::load(&bytes, spec, sha, face_size))?;
-    eprintln!("loaded {} (input {:?}) in {:.2} s", model.spec().name, model.input_size(), t.elapsed().as_secs_f64());
-    let params = args.solver.params();
-    let t = std::time::Instant::now();
+    let mut model = LoadedModel::open(&args.model)?;
     let backend = args.solver.open_backend()?;
+    let summary = run_one(&rgb, &mut model, face_size, &args.solver, &backend, &args.out, true)?;
+    eprintln!(
+        "done in {:.1} s (model {:.1} s); median seam jump {:.3} → {:.3}; wrote {}",
+        summary["total_seconds"].as_f64().unwrap_or(0.0),
+        summary["inference_seconds"].as_f64().unwrap_or(0.0),
+        summary["seam_jump_before"].as_f64().unwrap_or(0.0),
+        summary["seam_jump_after"].as_f64().unwrap_or(0.0),
+        args.out.display()
+    );
+    Ok(())
+}
+
+/// The pipeline on one decoded panorama, writing every output and `run.json` into `out`;
+/// returns what `run.json` holds.
+pub fn run_one(
+    rgb: &rpg360::geometry::Image<[f32; 3]>,
+    model: &mut LoadedModel,
+    face_size: usize,
+    solver: &SolverArgs,
+    backend: &rpg360::backend::SolverBackend,
+    out_dir: &std::path::Path,
+    verbose: bool,
+) -> CliResult<serde_json::Value> {
+    let model_path = model.path.clone();
+    let model = model.for_face_size(face_size)?;
+    let params = solver.params();
+    let t = std::time::Instant::now();
     let mut report = |p| match p {
-        Stage::Inference { done, .. } if done > 0 => eprintln!("face {} predicted", done - 1),
-        Stage::Solve(s) if s.iteration == 0 => {
+        Stage::Inference { done, .. } if done > 0 && verbose => eprintln!("face {} predicted", done - 1),
+        Stage::Solve(s) if s.iteration == 0 && verbose => {
             eprintln!("level {} ({} iterations): loss {:.5}", s.level, s.iterations, s.loss)
         }
         _ => {}
     };
-    let out = pollster::block_on(run_pipeline_with(
-        &backend,
-        &rgb,
-        &model,
-        face_size,
-        args.solver.method,
-        &params,
-        &mut report,
-    ))
-    .map_err(|e| CliError::File { path: model_path.clone(), source: e })?;
-    write_refine_outputs(&args.out, &out.refined, &rgb, &params, out.affine.as_ref())?;
-    let faces_dir = args.out.join("faces");
+    let out =
+        pollster::block_on(run_pipeline_with(backend, rgb, model, face_size, solver.method, &params, &mut report))
+            .map_err(|e| CliError::File { path: model_path.clone(), source: e })?;
+    write_refine_outputs(out_dir, &out.refined, rgb, &params, out.affine.as_ref())?;
+    let faces_dir = out_dir.join("faces");
     make_dir(&faces_dir)?;
     let lib = |e: rio::IoError| CliError::Lib(e.into());
     for c in 0..6 {
@@ -253,16 +318,8 @@ pub fn run_command(args: RunArgs) -> CliResult<()> {
         "seam_jump_before": seams.0,
         "seam_jump_after": seams.1,
     });
-    write(&args.out.join("run.json"), serde_json::to_string_pretty(&summary).unwrap_or_default().as_bytes())?;
-    eprintln!(
-        "done in {:.1} s (model {:.1} s); median seam jump {:.3} → {:.3}; wrote {}",
-        t.elapsed().as_secs_f64(),
-        out.inference_seconds,
-        seams.0,
-        seams.1,
-        args.out.display()
-    );
-    Ok(())
+    write(&out_dir.join("run.json"), serde_json::to_string_pretty(&summary).unwrap_or_default().as_bytes())?;
+    Ok(summary)
 }
 
 /// Median |ln D_i − ln D_j| over horizontally/vertically adjacent pixels from different faces,
