@@ -452,6 +452,7 @@ function makeResult(out) {
       normals: out.normals(),
       confidence: out.confidence(),
       scales: { aligned: Array.from(out.scalesAligned()), final: Array.from(out.scalesFinal()) },
+      viewerDepthRange: viewerRange(out.viewerDepthRange()),
       backend: out.backend,
       backendReason: out.backendReason,
       method: out.method,
@@ -553,7 +554,14 @@ export const EXPORT_FORMATS = Object.freeze([
   { kind: 'normalsPng', name: 'toNormalsPNG', file: 'normals.png', mime: 'image/png', label: 'Normals PNG' },
   { kind: 'pointsPly', name: 'toPLY', file: 'points.ply', mime: 'application/octet-stream', label: 'Point cloud PLY' },
   { kind: 'sceneGlb', name: 'toGLB', file: 'scene.glb', mime: 'model/gltf-binary', label: 'Scene GLB' },
+  { kind: 'viewerDepthPng8', name: 'toViewerPNG8', file: 'depth_viewer8.png', mime: 'image/png', label: 'Viewer depth PNG8 (near white)' },
+  { kind: 'viewerDepthPng16', name: 'toViewerPNG16', file: 'depth_viewer16.png', mime: 'image/png', label: 'Viewer depth PNG16 (near white)' },
 ].map(Object.freeze));
+
+/** `[near, far]` from the raw module as `{ nearM, farM }` (null without valid depth). */
+function viewerRange(r) {
+  return r.length === 2 ? Object.freeze({ nearM: r[0], farM: r[1] }) : null;
+}
 
 /** Writes the file of export format `kind` (one of EXPORT_FORMATS) for a result. */
 export function exportAs(result, kind) {
@@ -587,6 +595,14 @@ export const toPNG16 = exporter('depthPng16');
 export const toEXR = exporter('depthExr');
 /** RGB PNG of the world normals (n · 0.5 + 0.5). */
 export const toNormalsPNG = exporter('normalsPng');
+/**
+ * Depth for panorama-with-depth viewers (three.js webxr_vr_panorama_depth: sphere radius 6,
+ * displacementScale −4): 8-bit grey, near = white, linear from the 1st to the 99th percentile of
+ * the depth (`result.viewerDepthRange`).
+ */
+export const toViewerPNG8 = exporter('viewerDepthPng8');
+/** The same at 16 bits. */
+export const toViewerPNG16 = exporter('viewerDepthPng16');
 
 /** Whether backend 'auto' would pick WebGPU here, and why. */
 export async function backendInfo() {

@@ -223,6 +223,8 @@ export interface DepthResult {
   readonly confidence: Float32Array<ArrayBuffer>;
   /** the six per-face scales (+x, −x, +y, −y, +z, −z) after seam alignment and at the end */
   readonly scales: { readonly aligned: number[]; readonly final: number[] };
+  /** depth range (metres) of toViewerPNG8/16: white = nearM, black = farM (null without valid depth) */
+  readonly viewerDepthRange: { readonly nearM: number; readonly farM: number } | null;
   /** the backend that ran */
   readonly backend: 'webgpu' | 'cpu';
   /** why that backend ran (e.g. "no WebGPU adapter (navigator.gpu is undefined)") */
@@ -266,6 +268,14 @@ export function toPNG16(result: DepthResult): Uint8Array<ArrayBuffer>;
 export function toEXR(result: DepthResult): Uint8Array<ArrayBuffer>;
 /** RGB PNG of the world normals. */
 export function toNormalsPNG(result: DepthResult): Uint8Array<ArrayBuffer>;
+/**
+ * Depth for panorama-with-depth viewers (three.js webxr_vr_panorama_depth: sphere radius 6,
+ * displacementScale −4): 8-bit grey, near = white, linear from `result.viewerDepthRange.nearM`
+ * (white) to `farM` (black): depth = farM − v·(farM − nearM), v in [0, 1].
+ */
+export function toViewerPNG8(result: DepthResult): Uint8Array<ArrayBuffer>;
+/** The same at 16 bits (v = value / 65535). */
+export function toViewerPNG16(result: DepthResult): Uint8Array<ArrayBuffer>;
 
 /** Whether backend 'auto' would pick WebGPU here, and why. */
 export function backendInfo(): Promise<{ webgpu: boolean; reason: string }>;

@@ -21,6 +21,8 @@ export {
   toPNG16,
   toEXR,
   toNormalsPNG,
+  toViewerPNG8,
+  toViewerPNG16,
   backendInfo,
   version,
   synthRoom,

@@ -275,6 +275,25 @@ pub fn write_refine_outputs(
     let png = rio::encode_png_rgb(rgb).map_err(lib)?;
     let glb = rpg360::export::scene_glb(&result.radial_depth_m, &png, &Default::default()).map_err(lib)?;
     write(&out.join("scene.glb"), &glb)?;
+    // Depth images that panorama-with-depth viewers (three.js's webxr_vr_panorama_depth,
+    // A-Frame-style displacement spheres) read directly: near = white, and the range in metres.
+    use rpg360::export::{viewer_depth_png, NearIs};
+    let (png8, range) = viewer_depth_png(&result.radial_depth_m, 8, NearIs::White).map_err(lib)?;
+    write(&out.join("depth_viewer8.png"), &png8)?;
+    write(
+        &out.join("depth_viewer16.png"),
+        &viewer_depth_png(&result.radial_depth_m, 16, NearIs::White).map_err(lib)?.0,
+    )?;
+    let viewer = serde_json::json!({
+        "files": ["depth_viewer8.png", "depth_viewer16.png"],
+        "near_m": range.near_m,
+        "far_m": range.far_m,
+        "near_is": "white",
+        "value": "v = (far_m - d) / (far_m - near_m), clamped to [0, 1] (v = 1 white = near); invalid depth is far",
+        "depth_m": "d = far_m - v * (far_m - near_m)",
+        "three_js": "webxr_vr_panorama_depth: SphereGeometry(6), displacementScale -4: radius 2 at near_m, 6 at far_m",
+    });
+    write(&out.join("depth_viewer.json"), serde_json::to_string_pretty(&viewer).unwrap_or_default().as_bytes())?;
     let scales = serde_json::json!({
         "method": result.method,
         "backend": result.backend,

@@ -1,4 +1,5 @@
-//! Exports shared by the CLI and the web page: depth (uint16 PNG mm, float EXR), normals PNG,
+//! Exports shared by the CLI and the web page: depth (uint16 PNG mm, float EXR, and 8/16-bit
+//! viewer depth images for three.js / A-Frame-style panorama-with-depth viewers), normals PNG,
 //! the point cloud as binary PLY with colour, and a GLB mesh (the depth-displaced sphere with the
 //! panorama as its texture).
 //!
@@ -20,6 +21,77 @@ pub fn point_in_export(p_world: Vec3) -> Vec3 {
 
 fn valid(d: f32) -> bool {
     d.is_finite() && d > 0.0
+}
+
+/// The depth range a viewer depth image spans: the 1st and 99th percentiles of the valid depth
+/// (a few flying pixels or one window to the sky must not flatten the rest).
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
+pub struct ViewerDepthRange {
+    /// Depth (metres) at the near end of the scale.
+    pub near_m: f32,
+    /// Depth (metres) at the far end of the scale.
+    pub far_m: f32,
+}
+
+/// Near = white (1) for three.js's `webxr_vr_panorama_depth` example, which displaces a sphere of
+/// radius 6 by −4 × value along its outward normal (white = radius 2, black = radius 6), and for
+/// most panorama-with-depth viewers; near = dark for the ones that read depth as brightness.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum NearIs {
+    /// Near is white, far is black.
+    White,
+    /// Near is black, far is white.
+    Dark,
+}
+
+/// The [`ViewerDepthRange`] of a depth map (`None` without any valid depth).
+pub fn viewer_depth_range(depth_m: &Image<f32>) -> Option<ViewerDepthRange> {
+    let mut d: Vec<f32> = depth_m.pixels.iter().copied().filter(|&x| valid(x)).collect();
+    if d.is_empty() {
+        return None;
+    }
+    d.sort_by(f32::total_cmp);
+    let at = |q: f32| d[((d.len() - 1) as f32 * q).round() as usize];
+    let (near_m, far_m) = (at(0.01), at(0.99));
+    Some(ViewerDepthRange { near_m, far_m: if far_m > near_m { far_m } else { near_m * 1.001 + 1e-6 } })
+}
+
+/// An equirectangular depth image that panorama-with-depth viewers read directly: grey, 8 or 16
+/// bits, linear in depth between the range's near and far ends, v = (far − d)/(far − near) for
+/// [`NearIs::White`] (clamped to [0, 1]; invalid depth is far). Returns the PNG and the range,
+/// which a viewer needs to put metres back (d = far − v·(far − near)).
+pub fn viewer_depth_png(depth_m: &Image<f32>, bits: u8, near: NearIs) -> Result<(Vec<u8>, ViewerDepthRange), IoError> {
+    use image::ImageEncoder;
+    let range = viewer_depth_range(depth_m)
+        .ok_or(IoError::Encode { what: "viewer depth PNG", reason: "the depth map has no valid depth".into() })?;
+    let span = range.far_m - range.near_m;
+    let value = |d: f32| -> f32 {
+        let far_fraction = if valid(d) { ((d - range.near_m) / span).clamp(0.0, 1.0) } else { 1.0 };
+        match near {
+            NearIs::White => 1.0 - far_fraction,
+            NearIs::Dark => far_fraction,
+        }
+    };
+    let (w, h) = (depth_m.width as u32, depth_m.height as u32);
+    let mut out = Vec::new();
+    let encoder = image::codecs::png::PngEncoder::new(&mut out);
+    let result = match bits {
+        8 => {
+            let bytes: Vec<u8> = depth_m.pixels.iter().map(|&d| (value(d) * 255.0).round() as u8).collect();
+            encoder.write_image(&bytes, w, h, image::ExtendedColorType::L8)
+        }
+        16 => {
+            // `image` takes 16-bit samples in native byte order (it writes PNG's big-endian).
+            let bytes: Vec<u8> =
+                depth_m.pixels.iter().flat_map(|&d| ((value(d) * 65535.0).round() as u16).to_ne_bytes()).collect();
+            encoder.write_image(&bytes, w, h, image::ExtendedColorType::L16)
+        }
+        other => {
+            return Err(IoError::Encode { what: "viewer depth PNG", reason: format!("{other} bits: use 8 or 16") })
+        }
+    };
+    result.map_err(|e| IoError::Encode { what: "viewer depth PNG", reason: e.to_string() })?;
+    Ok((out, range))
 }
 
 /// Depth (metres) as a float EXR; the depth is in channel 0 (R), and copied to G and B so that
@@ -258,4 +330,39 @@ pub fn scene_glb(depth_m: &Image<f32>, panorama_png: &[u8], opts: &MeshOptions) 
     out.extend_from_slice(&0x004E_4942u32.to_le_bytes()); // "BIN\0"
     out.extend_from_slice(&bin);
     Ok(out)
+}
+
+#[cfg(test)]
+mod viewer_tests {
+    use super::*;
+
+    #[test]
+    fn viewer_depth_is_linear_between_near_and_far_and_reads_back() {
+        // A ramp 1 … 5 m along each row, one invalid pixel.
+        let (w, h) = (200, 100);
+        let mut depth = Image::filled(w, h, 0.0f32);
+        for v in 0..h {
+            for u in 0..w {
+                depth.pixels[v * w + u] = 1.0 + 4.0 * u as f32 / (w - 1) as f32;
+            }
+        }
+        depth.pixels[0] = f32::NAN;
+        let (png8, range) = viewer_depth_png(&depth, 8, NearIs::White).unwrap();
+        assert!((range.near_m - 1.04).abs() < 0.03 && (range.far_m - 4.96).abs() < 0.03, "{range:?}");
+        let img = image::load_from_memory(&png8).unwrap().to_luma8();
+        assert_eq!(img.dimensions(), (w as u32, h as u32));
+        assert_eq!(img.get_pixel(1, 5).0[0], 255, "near is white");
+        assert_eq!(img.get_pixel(w as u32 - 1, 5).0[0], 0, "far is black");
+        assert_eq!(img.get_pixel(0, 0).0[0], 0, "invalid depth is far");
+        let (png16, range16) = viewer_depth_png(&depth, 16, NearIs::Dark).unwrap();
+        assert_eq!(range, range16);
+        let img = image::load_from_memory(&png16).unwrap().to_luma16();
+        for u in [20usize, 100, 180] {
+            let v = img.get_pixel(u as u32, 7).0[0] as f32 / 65535.0;
+            let back = range.near_m + v * (range.far_m - range.near_m);
+            assert!((back - depth.pixels[7 * w + u]).abs() < 1e-3, "u {u}: {back}");
+        }
+        assert!(viewer_depth_png(&depth, 12, NearIs::White).is_err());
+        assert!(viewer_depth_png(&Image::filled(4, 2, f32::NAN), 8, NearIs::White).is_err());
+    }
 }

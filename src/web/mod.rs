@@ -354,6 +354,27 @@ impl RefineOutput {
     pub fn depth_exr(&self) -> Result<Vec<u8>, JsValue> {
         crate::export::depth_exr(&self.depth_image).map_err(lib_err)
     }
+    /// Depth for panorama-with-depth viewers (three.js's webxr_vr_panorama_depth, A-Frame-style
+    /// displacement spheres): 8-bit grey, near = white, linear between the 1st and 99th
+    /// percentile of the depth (`viewerDepthRange`).
+    #[wasm_bindgen(js_name = viewerDepthPng8)]
+    pub fn viewer_depth_png8(&self) -> Result<Vec<u8>, JsValue> {
+        crate::export::viewer_depth_png(&self.depth_image, 8, crate::export::NearIs::White)
+            .map(|r| r.0)
+            .map_err(lib_err)
+    }
+    /// The same at 16 bits.
+    #[wasm_bindgen(js_name = viewerDepthPng16)]
+    pub fn viewer_depth_png16(&self) -> Result<Vec<u8>, JsValue> {
+        crate::export::viewer_depth_png(&self.depth_image, 16, crate::export::NearIs::White)
+            .map(|r| r.0)
+            .map_err(lib_err)
+    }
+    /// `[near_m, far_m]` of the viewer depth images (value v ↦ depth far − v·(far − near)).
+    #[wasm_bindgen(js_name = viewerDepthRange)]
+    pub fn viewer_depth_range(&self) -> Vec<f32> {
+        crate::export::viewer_depth_range(&self.depth_image).map_or_else(Vec::new, |r| vec![r.near_m, r.far_m])
+    }
     /// Normals as an 8-bit RGB PNG ((n + 1) / 2).
     #[wasm_bindgen(js_name = normalsPng)]
     pub fn normals_png(&self) -> Result<Vec<u8>, JsValue> {

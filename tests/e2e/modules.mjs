@@ -65,7 +65,7 @@ const forbidden = [
   [/from\s*['"]\.\/pkg\/rpg360\.js['"]/, 'imports the raw wasm-bindgen module (use the npm core in pkg/index.js)'],
   [/crypto\.subtle|sha256Hex|digest\(/, 'computes a sha256 (the core\'s loadModel checks models)'],
   [/MessageChannel|setImmediate/, 'has its own yield (the core yields for a cancel)'],
-  [/\.(depthM|mergedDepthM|alignedDepthM|scalesAligned|scalesFinal|pointsPly|sceneGlb|depthPng16|depthExr|normalsPng)\(\)/, 'calls RefineOutput methods (the core extracts results and writes exports)'],
+  [/\.(depthM|mergedDepthM|alignedDepthM|scalesAligned|scalesFinal|pointsPly|sceneGlb|depthPng16|depthExr|normalsPng|viewerDepthPng8|viewerDepthPng16|viewerDepthRange)\(\)/, 'calls RefineOutput methods (the core extracts results and writes exports)'],
 ];
 for (const [f, src] of Object.entries(source)) {
   for (const [re, why] of forbidden) assert.ok(!re.test(src), `${f} ${why}`);

@@ -367,7 +367,7 @@ async function runMode(mode) {
 
     // ---- exports
     const files = {};
-    for (const kind of ['depthPng16', 'depthExr', 'normalsPng', 'pointsPly', 'sceneGlb']) {
+    for (const kind of ['depthPng16', 'depthExr', 'normalsPng', 'pointsPly', 'sceneGlb', 'viewerDepthPng8', 'viewerDepthPng16']) {
       const [dl] = await Promise.all([page.waitForEvent('download', { timeout: 120_000 }), page.click(`button[data-export="${kind}"]`)]);
       const buf = fs.readFileSync(await dl.path());
       fs.writeFileSync(path.join(dir, dl.suggestedFilename()), buf);
@@ -385,6 +385,11 @@ async function runMode(mode) {
         const dw = e.attrs.dataWindow;
         check(dw && dw[2] - dw[0] + 1 === 1024 && dw[3] - dw[1] + 1 === 512, 'EXR dataWindow 1024×512', JSON.stringify(dw));
         check(Array.isArray(e.attrs.channels) && e.attrs.channels.length >= 1, 'EXR has channels', JSON.stringify(e.attrs.channels));
+      } else if (kind === 'viewerDepthPng8' || kind === 'viewerDepthPng16') {
+        const h = png.header(buf);
+        const bits = kind === 'viewerDepthPng8' ? 8 : 16;
+        check(h.width === 1024 && h.height === 512 && h.bitDepth === bits && h.colourType === 0, `viewer depth PNG: ${bits}-bit grey 1024×512`, JSON.stringify(h));
+        check(png.variety(png.decode(buf)).std > 8, 'viewer depth PNG is not blank');
       } else if (kind === 'normalsPng') {
         const h = png.header(buf);
         check(h.width === 1024 && h.height === 512 && h.bitDepth === 8, 'normals PNG: 8-bit 1024×512', JSON.stringify(h));

@@ -77,7 +77,7 @@ function pngInfo(bytes) {
 // ------------------------------------------------------------------ exports, init, version
 const pkg = createRequire(import.meta.url)('rpg360/package.json');
 assert.equal(pkg.name, 'rpg360');
-for (const name of ['init', 'estimateDepth', 'refineFaces', 'toPLY', 'toGLB', 'toPNG16', 'toEXR', 'toNormalsPNG', 'backendInfo', 'version', 'synthRoom', 'loadModel', 'listModels', 'RPG360Error']) {
+for (const name of ['init', 'estimateDepth', 'refineFaces', 'toPLY', 'toGLB', 'toPNG16', 'toEXR', 'toNormalsPNG', 'toViewerPNG8', 'toViewerPNG16', 'backendInfo', 'version', 'synthRoom', 'loadModel', 'listModels', 'RPG360Error']) {
   assert.equal(typeof rpg[name], 'function', `export ${name}`);
 }
 assert.equal(rpg.default, rpg.init, 'the default export is init');
@@ -189,6 +189,10 @@ const exr = toEXR(result);
 assert.equal(new DataView(exr.buffer, exr.byteOffset).getUint32(0, true), 20000630, 'OpenEXR magic');
 const normalsPng = pngInfo(toNormalsPNG(result));
 assert.equal(normalsPng.width, 1092);
+assert.deepEqual(pngInfo(rpg.toViewerPNG8(result)), { width: 1092, height: 546, bitDepth: 8, colourType: 0 });
+assert.deepEqual(pngInfo(rpg.toViewerPNG16(result)), { width: 1092, height: 546, bitDepth: 16, colourType: 0 });
+const vr = result.viewerDepthRange;
+assert.ok(vr && vr.nearM > 0 && vr.farM > vr.nearM, `viewerDepthRange ${JSON.stringify(vr)}`);
 ok(`toPLY (${ply.length} B, ${vertices} points), toGLB (${glb.length} B), toPNG16, toEXR (${exr.length} B), toNormalsPNG`);
 const depthCopy = result.depth;
 result.free();
