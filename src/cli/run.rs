@@ -304,7 +304,7 @@ pub fn run_one(
         }
         write(&faces_dir.join(format!("face_{c}.png")), &rio::encode_png_rgb(&out.face_rgb[c]).map_err(lib)?)?;
     }
-    let seams = seam_jump_stats(&out.refined);
+    let seams = seam_jump_stats(&out.refined, &out.faces.z_depth_m, face_size);
     let summary = serde_json::json!({
         "model": model.spec().name,
         "model_sha256": model.sha256(),
@@ -323,8 +323,13 @@ pub fn run_one(
 }
 
 /// Median |ln D_i − ln D_j| over horizontally/vertically adjacent pixels from different faces,
-/// before (merged D̄) and after refinement: the scale jump at the cube seams.
-pub fn seam_jump_stats(r: &rpg360::optim::RefineResult) -> (f64, f64) {
+/// before (the naive merge of the metric faces, `faces`) and after refinement: the scale jump at
+/// the cube seams.
+pub fn seam_jump_stats(
+    r: &rpg360::optim::RefineResult,
+    faces: &rpg360::FaceSet<f32>,
+    face_size: usize,
+) -> (f64, f64) {
     let (w, h) = (r.face_index.width, r.face_index.height);
     let f = &r.face_index.pixels;
     let stat = |d: &[f32]| -> f64 {
@@ -346,5 +351,10 @@ pub fn seam_jump_stats(r: &rpg360::optim::RefineResult) -> (f64, f64) {
         let mid = v.len() / 2;
         *v.select_nth_unstable_by(mid, f64::total_cmp).1
     };
-    (stat(&r.merged_depth_m.pixels), stat(&r.radial_depth_m.pixels))
+    let naive = rpg360::ErpGrid::new(w, h)
+        .and_then(|grid| rpg360::ErpFaceMap::new(grid, face_size))
+        .and_then(|map| map.merge(faces, None))
+        .map(|m| m.radial_depth_m.pixels)
+        .unwrap_or_else(|_| r.merged_depth_m.pixels.clone());
+    (stat(&naive), stat(&r.radial_depth_m.pixels))
 }

@@ -1,18 +1,19 @@
-//! The noise guard for faces without model normals (issue 12).
+//! The edge guard for faces without model normals (issue 12).
 //!
 //! Without model normals the optimisation has no information that the depth does not already
-//! carry: what it can do is remove noise (its coarse-to-fine levels and planarity smooth the
-//! depth). Measured on synthetic rooms (`cargo bench --bench refine`, depth-only faces), that
-//! smoothing is its whole gain on noisy faces; on faces that are smooth already it only rounds
-//! the depth edges into flying pixels. So, at the finest level, the change the optimisation made
-//! at a pixel is kept while it is within what the depth's own noise explains, and the data wins
-//! beyond:
-//! - with r = (D − λ·D̄)/(λ·D̄) and t = [`NOISE_MULTIPLE`]·σ̂ (σ̂ the robust pixel-noise level of
-//!   λ·D̄, [`super::prepare::noise_level_rel`]), D keeps its whole change for |r| ≤ t, falls back
-//!   to λ·D̄ for |r| ≥ 2t, with a cosine ramp between;
-//! - at a depth edge of the input, D is λ·D̄: an edge is where the 3×3 median of λ·D̄ spans more
-//!   than max([`EDGE_MIN_REL`], [`EDGE_NOISE_MULTIPLE`]·σ̂) over the 5×5 window (the median keeps
-//!   the pixel noise from reading as edges).
+//! carry: what it can do is remove noise and the steps where faces meet (its coarse-to-fine
+//! levels and planarity smooth the depth). Measured on synthetic rooms (`cargo bench --bench
+//! refine`, depth-only faces), on faces whose depth edges are already soft (the `smooth` model)
+//! that smoothing turns the edges into flying pixels: so at a depth edge *inside* a face the
+//! data is kept, D = λ·D̄. An edge is where the 3×3 median of λ·D̄ (within the face: the median
+//! keeps the pixel noise from reading as edges) spans more than max([`EDGE_MIN_REL`],
+//! [`EDGE_NOISE_MULTIPLE`]·σ̂) over the 5×5 window of the same face, σ̂ the robust pixel noise
+//! ([`super::prepare::noise_level_rel`]). Windows never cross a face boundary, so the steps at
+//! the seams, which the optimisation is there to remove, are never kept.
+//!
+//! (Cutting every change beyond 3σ̂ as well, tried first, changed no benchmark figure by more
+//! than 0.05 F and, on a real panorama with FastDepth, whose output is smooth, put the seam steps
+//! back: the median seam jump rose from 0.076 to 0.086.)
 //!
 //! With model normals the guard is off: normals are independent evidence, and the solver's
 //! changes follow them. Both backends run it on the host on what they read back, so it cannot
@@ -21,10 +22,6 @@
 use super::linalg::median;
 use super::prepare::Level;
 
-/// Changes up to this many times the noise level are the optimisation's to make.
-pub const NOISE_MULTIPLE: f32 = 3.0;
-/// The smallest threshold t (relative), for faces with (almost) no noise.
-pub const MIN_THRESHOLD_REL: f32 = 0.002;
 /// Smallest relative depth span (3×3 medians over 5×5) that counts as a depth edge.
 pub const EDGE_MIN_REL: f32 = 0.05;
 /// The same span, in units of the noise level, for noisy faces.
@@ -32,20 +29,15 @@ pub const EDGE_NOISE_MULTIPLE: f32 = 6.0;
 /// Radius of the edge window (5×5).
 const EDGE_RADIUS: i64 = 2;
 
-/// How much of the change r (relative) is kept at threshold t.
-pub fn kept_fraction(r: f32, t: f32) -> f32 {
-    let a = r.abs();
-    if a <= t {
-        1.0
-    } else if a >= 2.0 * t {
-        0.0
-    } else {
-        0.5 * (1.0 + (std::f32::consts::PI * (a - t) / t).cos())
-    }
-}
-
 /// Per pixel of a w×h ERP map (columns wrap): whether it sits on a depth edge of `depth`.
-pub fn depth_edges(depth: &[f32], valid: &[bool], width: usize, height: usize, noise_rel: f32) -> Vec<bool> {
+pub fn depth_edges(
+    depth: &[f32],
+    valid: &[bool],
+    face: &[u8],
+    width: usize,
+    height: usize,
+    noise_rel: f32,
+) -> Vec<bool> {
     let at = |u: i64, v: i64| v as usize * width + u.rem_euclid(width as i64) as usize;
     let mut window = Vec::with_capacity(9);
     let filtered: Vec<f32> = (0..depth.len())
@@ -55,7 +47,7 @@ pub fn depth_edges(depth: &[f32], valid: &[bool], width: usize, height: usize, n
             for vv in (v - 1).max(0)..=(v + 1).min(height as i64 - 1) {
                 for uu in u - 1..=u + 1 {
                     let j = at(uu, vv);
-                    if valid[j] {
+                    if valid[j] && face[j] == face[i] {
                         window.push(depth[j]);
                     }
                 }
@@ -75,7 +67,7 @@ pub fn depth_edges(depth: &[f32], valid: &[bool], width: usize, height: usize, n
             for vv in (v - EDGE_RADIUS).max(0)..=(v + EDGE_RADIUS).min(height as i64 - 1) {
                 for uu in u - EDGE_RADIUS..=u + EDGE_RADIUS {
                     let j = at(uu, vv);
-                    if valid[j] {
+                    if valid[j] && face[j] == face[i] {
                         lo = lo.min(filtered[j]);
                         hi = hi.max(filtered[j]);
                     }
@@ -92,20 +84,18 @@ pub fn guard_depth(depth_m: &mut [f32], level: &Level, scales: &[f32; 6]) -> usi
     let Some(noise) = level.noise_rel else {
         return 0;
     };
-    let t = (NOISE_MULTIPLE * noise).max(MIN_THRESHOLD_REL);
     let (w, h) = (level.grid.width(), level.grid.height());
     let aligned: Vec<f32> = (0..level.len()).map(|i| scales[level.face[i] as usize] * level.depth_bar[i]).collect();
-    let edges = depth_edges(&aligned, &level.valid, w, h, noise);
+    let edges = depth_edges(&aligned, &level.valid, &level.face, w, h, noise);
     let mut cut = 0;
     for (i, d) in depth_m.iter_mut().enumerate() {
         let init = aligned[i];
         if !(level.valid[i] && init > 0.0 && d.is_finite()) {
             continue;
         }
-        let keep = if edges[i] { 0.0 } else { kept_fraction((*d - init) / init, t) };
-        if keep < 1.0 {
+        if edges[i] && *d != init {
             cut += 1;
-            *d = init + keep * (*d - init);
+            *d = init;
         }
     }
     cut
@@ -114,22 +104,6 @@ pub fn guard_depth(depth_m: &mut [f32], level: &Level, scales: &[f32; 6]) -> usi
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    #[test]
-    fn changes_within_the_noise_stay_and_larger_ones_go() {
-        let t = 0.03;
-        assert_eq!(kept_fraction(0.0, t), 1.0);
-        assert_eq!(kept_fraction(-0.03, t), 1.0);
-        assert!((kept_fraction(0.045, t) - 0.5).abs() < 1e-5);
-        assert_eq!(kept_fraction(0.06, t), 0.0);
-        assert_eq!(kept_fraction(-0.5, t), 0.0);
-        let mut last = 1.0;
-        for k in 0..=100 {
-            let f = kept_fraction(0.03 + 0.0003 * k as f32, t);
-            assert!(f <= last + 1e-6, "monotone");
-            last = f;
-        }
-    }
 
     #[test]
     fn a_step_is_an_edge_and_noise_is_not() {
@@ -143,7 +117,7 @@ mod tests {
         };
         let depth: Vec<f32> =
             (0..w * h).map(|i| if (20..30).contains(&(i % w)) { 1.0 } else { 2.0 } * (1.0 + noise())).collect();
-        let edges = depth_edges(&depth, &valid, w, h, 0.03);
+        let edges = depth_edges(&depth, &valid, &vec![0u8; w * h], w, h, 0.03);
         for v in 2..h - 2 {
             assert!(edges[v * w + 19] && edges[v * w + 20] && edges[v * w + 30], "row {v}: the box's sides");
             assert!(!edges[v * w + 10] && !edges[v * w + 25] && !edges[v * w + 45], "row {v}: flat wall and box");
