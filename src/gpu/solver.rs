@@ -258,6 +258,7 @@ impl<'a> GpuKernels<'a> {
         let (gpu, params) = (self.gpu, self.params);
         let n = level.len();
         let groups = (n as u32).div_ceil(WORKGROUP);
+        let reverse = graph.reverse();
         let pix: Vec<PixelStatic> = (0..n)
             .map(|i| PixelStatic {
                 dir: level.dirs[i].to_array(),
@@ -265,8 +266,8 @@ impl<'a> GpuKernels<'a> {
                 normal_bar: level.normal_bar[i].to_array(),
                 confidence: level.confidence[i],
                 face: level.face[i] as u32,
-                rev_start: graph.rev_offset[i],
-                rev_end: graph.rev_offset[i + 1],
+                rev_start: reverse.offset[i],
+                rev_end: reverse.offset[i + 1],
                 _pad: 0,
             })
             .collect();
@@ -312,7 +313,7 @@ impl<'a> GpuKernels<'a> {
         let lp = gpu.buffer("level params", bytemuck::bytes_of(&lp), wgpu::BufferUsages::UNIFORM);
         let pix = gpu.buffer("pixels", bytemuck::cast_slice(&pix), STORAGE);
         let edges = gpu.buffer("edges", bytemuck::cast_slice(&edges), STORAGE);
-        let rev_edge = gpu.buffer("reverse edges", bytemuck::cast_slice(&graph.rev_edge), STORAGE);
+        let rev_edge = gpu.buffer("reverse edges", bytemuck::cast_slice(&reverse.edge), STORAGE);
         let steps = gpu.buffer("steps", bytemuck::cast_slice(&steps), STORAGE);
         let vars = gpu.zeroed("vars", n as u64 * 16, STORAGE);
         let moments = gpu.zeroed("moments", n as u64 * 32, STORAGE);

@@ -7,13 +7,16 @@
 //! in log space, so a pixel whose candidates all differ strongly in texture still gets a
 //! well-defined (relative) weighting instead of 0/0.
 
+use std::sync::atomic::{AtomicUsize, Ordering};
+
 use glam::Vec3;
 
 use crate::geometry::Image;
 
 use super::par;
 
-/// Neighbour lists with weights, and the reverse adjacency (which edges point at a pixel).
+/// Neighbour lists with weights; [`Graph::reverse`] gives the reverse adjacency (which edges
+/// point at a pixel) for solvers that gather.
 #[derive(Clone, Debug)]
 pub struct Graph {
     /// Neighbours per pixel (K).
@@ -22,10 +25,18 @@ pub struct Graph {
     pub nbr: Vec<u32>,
     /// `weight[i*K + s]`, summing to 1 over s for each i.
     pub weight: Vec<f32>,
-    /// CSR offsets into `rev_edge` per pixel (N + 1 entries).
-    pub rev_offset: Vec<u32>,
-    /// Edge ids e = i*K + s with `nbr[e]` = the pixel, grouped by pixel.
-    pub rev_edge: Vec<u32>,
+    /// The largest row distance between a pixel and a weighted neighbour (at most window/2):
+    /// how far the CPU's edge pass may write from the rows it works on.
+    pub reach: usize,
+}
+
+/// The reverse adjacency of a [`Graph`].
+#[derive(Clone, Debug)]
+pub struct Reverse {
+    /// CSR offsets into `edge` per pixel (N + 1 entries).
+    pub offset: Vec<u32>,
+    /// Edge ids e = i*K + s with `nbr[e]` = the pixel, grouped by pixel, ascending.
+    pub edge: Vec<u32>,
 }
 
 /// Grey level of linear RGB in [0, 1].
@@ -85,34 +96,44 @@ impl Graph {
         });
         let inv_2q = 1.0 / (2.0 * sigma_texture * sigma_texture);
         let inv_2s = 1.0 / (2.0 * sigma_spatial * sigma_spatial);
+        // The spatial term per window offset, and the guide's points P = D·S, computed once.
+        let side = 2 * r as usize + 1;
+        let spatial: Vec<f32> = (-r..=r)
+            .flat_map(|dy| (-r..=r).map(move |dx| (dx * dx + dy * dy) as f32 * inv_2s))
+            .collect();
+        let guide = geometry.map(|g| {
+            let points: Vec<Vec3> = par::map_range(n, |i| g.dirs[i] * g.depth_m[i]);
+            (g, points, 2.0 * g.sigma_rel * g.sigma_rel)
+        });
         let mut nbr = vec![0u32; n * k];
         let mut weight = vec![0f32; n * k];
+        let reach = AtomicUsize::new(0);
         // Each pixel's K slots are filled independently: chunk both arrays by pixel rows.
         let rows_per_chunk = 8usize;
-        let mut pairs: Vec<(u32, f32)> = vec![(0, 0.0); n * k];
-        par::for_each_chunk_mut(&mut pairs, rows_per_chunk * w * k, |chunk_id, out| {
+        par::for_each_chunk_pair_mut(&mut nbr, &mut weight, rows_per_chunk * w * k, 1, |chunk_id, nbrs, weights| {
             let mut cand: Vec<(f32, u32)> = Vec::with_capacity(window * window);
-            for (local, slots) in out.chunks_mut(k).enumerate() {
+            let mut chunk_reach = 0usize;
+            for (local, (nbr_slots, weight_slots)) in nbrs.chunks_mut(k).zip(weights.chunks_mut(k)).enumerate() {
                 let i = chunk_id * rows_per_chunk * w + local;
                 let (u, v) = ((i % w) as i64, (i / w) as i64);
+                let patch_i = &patches[i];
                 cand.clear();
-                for dy in -r..=r {
+                for (oy, dy) in (-r..=r).enumerate() {
                     let vv = v + dy;
                     if vv < 0 || vv >= h as i64 {
                         continue;
                     }
-                    for dx in -r..=r {
+                    let row_start = vv as usize * w;
+                    for (ox, dx) in (-r..=r).enumerate() {
                         if dx == 0 && dy == 0 {
                             continue;
                         }
-                        let j = vv as usize * w + col(u + dx);
-                        let d2: f32 = patches[i].iter().zip(&patches[j]).map(|(a, b)| (a - b) * (a - b)).sum();
-                        let mut log_w = -d2 * inv_2q - (dx * dx + dy * dy) as f32 * inv_2s;
-                        if let Some(g) = &geometry {
-                            let pi = g.dirs[i] * g.depth_m[i];
-                            let pj = g.dirs[j] * g.depth_m[j];
-                            let rel = g.normals[i].dot(pi - pj) / g.depth_m[i];
-                            log_w -= rel * rel / (2.0 * g.sigma_rel * g.sigma_rel);
+                        let j = row_start + col(u + dx);
+                        let d2: f32 = patch_i.iter().zip(&patches[j]).map(|(a, b)| (a - b) * (a - b)).sum();
+                        let mut log_w = -d2 * inv_2q - spatial[oy * side + ox];
+                        if let Some((g, points, two_sigma2)) = &guide {
+                            let rel = g.normals[i].dot(points[i] - points[j]) / g.depth_m[i];
+                            log_w -= rel * rel / two_sigma2;
                         }
                         cand.push((log_w, j as u32));
                     }
@@ -125,26 +146,39 @@ impl Graph {
                 // Deterministic order (by index) whatever the selection did.
                 best.sort_unstable_by_key(|c| c.1);
                 let max = best.iter().map(|c| c.0).fold(f32::NEG_INFINITY, f32::max);
-                let sum: f32 = best.iter().map(|c| (c.0 - max).exp()).sum();
-                for (s, slot) in slots.iter_mut().enumerate() {
-                    *slot = match best.get(s) {
-                        Some(&(lw, j)) => (j, (lw - max).exp() / sum),
+                let mut sum = 0.0f32;
+                for c in best.iter_mut() {
+                    c.0 = (c.0 - max).exp();
+                    sum += c.0;
+                }
+                for (s, (nb, wt)) in nbr_slots.iter_mut().zip(weight_slots.iter_mut()).enumerate() {
+                    (*nb, *wt) = match best.get(s) {
+                        Some(&(e, j)) => {
+                            let wt = e / sum;
+                            if wt > 0.0 {
+                                chunk_reach = chunk_reach.max((j as usize / w).abs_diff(v as usize));
+                            }
+                            (j, wt)
+                        }
                         None => (i as u32, 0.0),
                     };
                 }
             }
+            reach.fetch_max(chunk_reach, Ordering::Relaxed);
         });
-        for (e, (j, wt)) in pairs.into_iter().enumerate() {
-            nbr[e] = j;
-            weight[e] = wt;
-        }
-        let (rev_offset, rev_edge) = reverse(&nbr, &weight, n);
-        Self { k, nbr, weight, rev_offset, rev_edge }
+        Self { k, nbr, weight, reach: reach.into_inner() }
     }
 
     /// Number of pixels.
     pub fn len(&self) -> usize {
-        self.rev_offset.len() - 1
+        self.nbr.len() / self.k.max(1)
+    }
+
+    /// The reverse adjacency: incoming edges per pixel, in CSR form (zero-weight padding edges
+    /// left out). The CPU solver scatters and does not need it; the GPU kernels gather with it.
+    pub fn reverse(&self) -> Reverse {
+        let (offset, edge) = reverse(&self.nbr, &self.weight, self.len());
+        Reverse { offset, edge }
     }
 
     /// True for a graph of no pixels.
@@ -206,9 +240,11 @@ mod tests {
         assert!((0..20).all(|s| g.nbr[top * 20 + s] as usize / 32 <= 4));
         // Reverse adjacency lists every weighted edge exactly once.
         let total: usize = g.weight.iter().filter(|&&w| w > 0.0).count();
-        assert_eq!(g.rev_edge.len(), total);
+        let rev = g.reverse();
+        assert_eq!(rev.edge.len(), total);
+        assert!((1..=4).contains(&g.reach), "reach {}", g.reach);
         for p in 0..g.len() {
-            for &e in &g.rev_edge[g.rev_offset[p] as usize..g.rev_offset[p + 1] as usize] {
+            for &e in &rev.edge[rev.offset[p] as usize..rev.offset[p + 1] as usize] {
                 assert_eq!(g.nbr[e as usize] as usize, p);
             }
         }

@@ -9,9 +9,14 @@
 //! Gradients (∂/∂D and ∂/∂n̂, then ∂/∂n = (I − n̂n̂ᵀ)/‖n‖ · ∂/∂n̂):
 //! ∂g_i/∂D_i = Σ_j (e_ij/g_i) w_ij n̂_i·S_i,  ∂g_i/∂D_j = −(e_ij/g_i) w_ij n̂_i·S_j,
 //! ∂g_i/∂n̂_i = Σ_j (e_ij/g_i) w_ij (P_i − P_j),  ∂h_ij/∂n̂_i = −∂h_ij/∂n̂_j = (n̂_i − n̂_j)/h_ij.
-//! Terms that land on a neighbour j are gathered through the graph's reverse adjacency (no
-//! scatter), the same scheme the GPU kernels use. Per-pixel arithmetic is f32 (reductions f64); ε_p, ε_n only keep
+//! ∂/∂D is taken as ∂/∂P·S. Per-pixel arithmetic is f32 (reductions f64); ε_p, ε_n only keep
 //! the square roots differentiable at 0.
+//!
+//! Implementation: one pass over the edges per evaluation. Each edge (i, j) is computed once,
+//! and the terms that land on the neighbour j are scattered to it (the GPU kernels gather them
+//! through the graph's reverse adjacency instead; the sums are the same up to their order).
+//! Rows are processed in bands, even bands in parallel and then odd ones, so that no two
+//! threads write to the same pixel; the layout of the sums depends only on the image size.
 
 use glam::{Vec3, Vec3A};
 
@@ -64,12 +69,14 @@ pub struct Gradient {
     pub normal: Vec<Vec3>,
     /// ∂L/∂λ_c.
     pub scale: [f64; 6],
-    nhat: Vec<Vec3A>,
-    point: Vec<Vec3A>,
-    own: Vec<Own>,
-    packed: Vec<(f32, Vec3)>,
-    /// Per edge (i, s): (e_is·w_is/g_i, α·w_is/h_is), written by pass 1, read by pass 2.
-    edge: Vec<[f32; 2]>,
+    /// n̂ and P per pixel, the only per-pixel values the edge pass reads of a neighbour.
+    node: Vec<Node>,
+    /// ∂L_p/∂P and ∂L_p/∂n̂ per pixel (unscaled by w_p/N), accumulated by the edge pass.
+    acc: Vec<Acc>,
+    /// g_i + α Σ_j w_ij h_ij per pixel.
+    planar: Vec<f32>,
+    /// Per-chunk partial sums of the reductions ([`partial`] slots).
+    partials: Vec<[f64; partial::LEN]>,
 }
 
 impl Gradient {
@@ -79,20 +86,28 @@ impl Gradient {
             depth: vec![0.0; n],
             normal: vec![Vec3::ZERO; n],
             scale: [0.0; 6],
-            nhat: vec![Vec3A::ZERO; n],
-            point: vec![Vec3A::ZERO; n],
-            own: vec![Own::default(); n],
-            packed: vec![(0.0, Vec3::ZERO); n],
-            edge: Vec::new(),
+            node: vec![Node::default(); n],
+            acc: vec![Acc::default(); n],
+            planar: vec![0.0; n],
+            partials: Vec::new(),
         }
     }
 }
 
+/// A pixel as its neighbours see it (32 bytes: one load pair per edge).
 #[derive(Clone, Copy, Debug, Default)]
-struct Own {
-    grad_d: f32,
-    grad_nhat: Vec3A,
-    planar: f32,
+struct Node {
+    nhat: Vec3A,
+    point: Vec3A,
+}
+
+/// What the edge pass accumulates per pixel.
+#[derive(Clone, Copy, Debug, Default)]
+struct Acc {
+    /// ∂/∂P: ∂/∂D is its dot product with S.
+    point: Vec3A,
+    /// ∂/∂n̂.
+    nhat: Vec3A,
 }
 
 fn sign(x: f32) -> f32 {
@@ -105,6 +120,7 @@ fn sign(x: f32) -> f32 {
     }
 }
 
+/// Pixels per chunk of the per-pixel passes (and of the reductions' partial sums).
 const CHUNK: usize = 2048;
 
 /// Loss and gradient at (D, n, λ) on one level.
@@ -118,143 +134,158 @@ pub fn loss_and_gradient(
     grad: &mut Gradient,
 ) -> LossParts {
     let n = level.len();
-    let k = graph.k;
-    let alpha = p.alpha;
-    if grad.nhat.len() != n {
+    if grad.node.len() != n {
         *grad = Gradient::zeros(n);
     }
     let dirs = &level.dirs;
-    par::for_each_chunk_mut(&mut grad.nhat, CHUNK, |chunk, out| {
-        for (local, o) in out.iter_mut().enumerate() {
-            let i = chunk * CHUNK + local;
-            *o = Vec3A::from(normal[i]).normalize_or(-Vec3A::from(dirs[i]));
+    // n̂ and P per pixel, and the accumulators cleared.
+    par::for_each_chunk_pair_mut(&mut grad.node, &mut grad.acc, CHUNK, 1, |chunk, nodes, accs| {
+        let base = chunk * CHUNK;
+        for (local, (o, a)) in nodes.iter_mut().zip(accs.iter_mut()).enumerate() {
+            let i = base + local;
+            let s = Vec3A::from(dirs[i]);
+            *o = Node { nhat: Vec3A::from(normal[i]).normalize_or(-s), point: s * depth[i] };
+            *a = Acc::default();
         }
     });
-    par::for_each_chunk_mut(&mut grad.point, CHUNK, |chunk, out| {
-        for (local, o) in out.iter_mut().enumerate() {
-            let i = chunk * CHUNK + local;
-            *o = Vec3A::from(dirs[i]) * depth[i];
-        }
-    });
-    let (nhat, point) = (&grad.nhat, &grad.point);
+    edge_pass(graph, level.grid.width(), &grad.node, &mut grad.acc, &mut grad.planar, p.alpha);
+    finish(level, depth, normal, scale, p, grad)
+}
 
-    // Pass 1: each pixel's own terms, and the per-edge factors pass 2 needs.
-    grad.edge.resize(n * k, [0.0; 2]);
-    par::for_each_chunk_pair_mut(&mut grad.own, &mut grad.edge, CHUNK, k, |chunk, out, edge_out| {
-        for (local, o) in out.iter_mut().enumerate() {
-            let i = chunk * CHUNK + local;
-            let edge_factors = &mut edge_out[local * k..(local + 1) * k];
-            let (ni, pi) = (nhat[i], point[i]);
-            let mut sum_e2 = 0.0f32;
-            let mut sum_we = 0.0f32;
-            let mut grad_n_plane = Vec3A::ZERO;
-            let mut smooth = 0.0f32;
-            let mut grad_n_smooth = Vec3A::ZERO;
-            let edges = i * k..(i + 1) * k;
-            for (s, (&j, &w)) in graph.nbr[edges.clone()].iter().zip(&graph.weight[edges]).enumerate() {
-                if w == 0.0 {
-                    edge_factors[s] = [0.0; 2];
-                    continue;
+/// Rows per band of the edge pass: at least twice the graph's row reach, so that the rows two
+/// bands apart write to never overlap; about 32 bands per level otherwise.
+fn band_rows(height: usize, reach: usize) -> usize {
+    (2 * reach).max(height.div_ceil(32)).max(1)
+}
+
+/// The planar term's edge pass: for every pixel i, its own terms and, through each edge (i, j),
+/// the terms that land on j (scattered, not gathered). Rows are cut into bands; all even bands
+/// run in parallel, then all odd ones, so that no two running bands write to the same pixel.
+/// The order of the sums is fixed by the band layout, not by the thread count.
+fn edge_pass(graph: &Graph, width: usize, node: &[Node], acc: &mut [Acc], planar: &mut [f32], alpha: f32) {
+    let n = node.len();
+    let height = n / width.max(1);
+    let reach = graph.reach;
+    let band = band_rows(height, reach);
+    let bands = height.div_ceil(band);
+    let k = graph.k;
+    for phase in 0..2 {
+        // (first pixel of the band, its pixels in `planar`, the rows it may write in `acc`).
+        let mut work = Vec::with_capacity(bands / 2 + 1);
+        let mut acc_rest = &mut acc[..];
+        let mut acc_at = 0usize;
+        let mut planar_bands = planar.chunks_mut(band * width).enumerate();
+        for b in (phase..bands).step_by(2) {
+            let lo = (b * band).saturating_sub(reach) * width;
+            let hi = ((b + 1) * band + reach).min(height) * width;
+            let (_, tail) = std::mem::take(&mut acc_rest).split_at_mut(lo - acc_at);
+            let (piece, tail) = tail.split_at_mut(hi - lo);
+            acc_rest = tail;
+            acc_at = hi;
+            let own = planar_bands.by_ref().find(|(c, _)| *c == b).map(|(_, c)| c);
+            if let Some(own) = own {
+                work.push((b * band * width, lo, own, piece));
+            }
+        }
+        par::for_each_item(work, |(first, acc_base, own_planar, acc_piece)| {
+            let mut plane_edges: Vec<(u32, f32)> = Vec::with_capacity(k);
+            for (local, planar_out) in own_planar.iter_mut().enumerate() {
+                let i = first + local;
+                let Node { nhat: ni, point: pi } = node[i];
+                let mut sum_e2 = 0.0f32;
+                let mut sum_we = 0.0f32;
+                let mut grad_n_plane = Vec3A::ZERO;
+                let mut smooth = 0.0f32;
+                let mut grad_n_smooth = Vec3A::ZERO;
+                plane_edges.clear();
+                let edges = i * k..(i + 1) * k;
+                for (&j, &w) in graph.nbr[edges.clone()].iter().zip(&graph.weight[edges]) {
+                    if w == 0.0 {
+                        continue;
+                    }
+                    let nj = node[j as usize];
+                    let diff = pi - nj.point;
+                    let e = w * ni.dot(diff);
+                    let ew = e * w;
+                    sum_e2 += e * e;
+                    sum_we += ew;
+                    grad_n_plane += diff * ew;
+                    let dn = ni - nj.nhat;
+                    let h = (dn.length_squared() + EPS_NORMAL).sqrt();
+                    let f = w / h;
+                    smooth += w * h;
+                    grad_n_smooth += dn * f;
+                    // ∂h_ij/∂n̂_j = −(n̂_i − n̂_j)/h_ij.
+                    acc_piece[j as usize - acc_base].nhat -= dn * (alpha * f);
+                    plane_edges.push((j, ew));
                 }
-                let j = j as usize;
-                let diff = pi - point[j];
-                let e = w * ni.dot(diff);
-                sum_e2 += e * e;
-                sum_we += e * w;
-                grad_n_plane += diff * (e * w);
-                let dn = ni - nhat[j];
-                let h = (dn.length_squared() + EPS_NORMAL).sqrt();
-                smooth += w * h;
-                grad_n_smooth += dn * (w / h);
-                edge_factors[s] = [e * w, alpha * w / h];
+                let g = (sum_e2 + EPS_PLANE).sqrt();
+                let inv_g = 1.0 / g;
+                // ∂g_i/∂P_j = −(e_ij/g_i) w_ij n̂_i.
+                for &(j, ew) in &plane_edges {
+                    acc_piece[j as usize - acc_base].point -= ni * (ew * inv_g);
+                }
+                let own = &mut acc_piece[i - acc_base];
+                own.point += ni * (sum_we * inv_g);
+                own.nhat += grad_n_plane * inv_g + grad_n_smooth * alpha;
+                *planar_out = g + alpha * smooth;
             }
-            let g = (sum_e2 + EPS_PLANE).sqrt();
-            let inv_g = 1.0 / g;
-            for f in edge_factors.iter_mut() {
-                f[0] *= inv_g;
-            }
-            *o = Own {
-                grad_d: sum_we * inv_g * ni.dot(Vec3A::from(dirs[i])),
-                grad_nhat: grad_n_plane * inv_g + grad_n_smooth * alpha,
-                planar: g + alpha * smooth,
-            };
-        }
-    });
-    let own = &grad.own;
-    let edge = &grad.edge;
+        });
+    }
+}
 
-    // Pass 2: gather the terms that pixel q receives as somebody's neighbour, then data terms.
+/// The per-pixel end of the gradient (scaling, data terms, the normalisation n̂ = n/‖n‖) and the
+/// reductions: the loss terms and ∂L/∂λ (in f64), per chunk then summed in chunk order so the
+/// result does not depend on the thread count.
+fn finish(
+    level: &Level,
+    depth: &[f32],
+    normal: &[Vec3],
+    scale: &[f32; 6],
+    p: &RefineParams,
+    grad: &mut Gradient,
+) -> LossParts {
+    let n = level.len();
     let planar_scale = p.w_planar / n as f32;
     let data_scale = 1.0 / level.confidence_sum;
     let (wd, wn) = (p.w_depth, p.w_normal);
-    let depth_out = &mut grad.depth;
-    let normal_out = &mut grad.normal;
+    let Gradient { depth: depth_out, normal: normal_out, node, acc, planar, partials, .. } = grad;
+    let (node, acc, planar) = (&*node, &*acc, &*planar);
     depth_out.resize(n, 0.0);
     normal_out.resize(n, Vec3::ZERO);
-    let gather = |q: usize| -> (f32, Vec3) {
-        let (nq, sq) = (nhat[q], Vec3A::from(dirs[q]));
-        let mut gd = own[q].grad_d;
-        let mut gn = own[q].grad_nhat;
-        for &e_id in &graph.rev_edge[graph.rev_offset[q] as usize..graph.rev_offset[q + 1] as usize] {
-            let e_id = e_id as usize;
-            let ni = nhat[e_id / k];
-            let [plane, smooth] = edge[e_id];
-            gd -= plane * ni.dot(sq);
-            gn -= (ni - nq) * smooth;
-        }
-        gd *= planar_scale;
-        gn *= planar_scale;
-        let m = level.confidence[q];
-        if m > 0.0 {
-            let c = level.face[q] as usize;
-            let r = depth[q] - scale[c] * level.depth_bar[q];
-            gd += wd * sign(r) * m * data_scale;
-            let dn = nq - Vec3A::from(level.normal_bar[q]);
-            gn += Vec3A::new(sign(dn.x), sign(dn.y), sign(dn.z)) * (wn * m * data_scale);
-        }
-        // Through the normalisation n̂ = n/‖n‖.
-        let len = Vec3A::from(normal[q]).length().max(EPS_LENGTH);
-        let g_n = (gn - nq * nq.dot(gn)) / len;
-        (gd, g_n.into())
-    };
-    let mut packed = std::mem::take(&mut grad.packed);
-    packed.resize(n, (0.0, Vec3::ZERO));
-    par::for_each_chunk_mut(&mut packed, CHUNK, |chunk, out| {
-        for (local, o) in out.iter_mut().enumerate() {
-            *o = gather(chunk * CHUNK + local);
-        }
-    });
-    par::for_each_chunk_pair_mut(depth_out, normal_out, CHUNK, 1, |chunk, ds, ns| {
+    partials.clear();
+    partials.resize(n.div_ceil(CHUNK), [0.0; partial::LEN]);
+    par::for_each_chunk3_mut(depth_out, normal_out, partials, (CHUNK, CHUNK, 1), |chunk, ds, ns, part| {
         let base = chunk * CHUNK;
-        for (k, (d, nn)) in ds.iter_mut().zip(ns.iter_mut()).enumerate() {
-            (*d, *nn) = packed[base + k];
-        }
-    });
-    grad.packed = packed;
-
-    // Reductions: the loss terms and ∂L/∂λ (in f64), per chunk then summed in chunk order so the
-    // result does not depend on the thread count.
-    let chunks = n.div_ceil(CHUNK);
-    let partials: Vec<[f64; partial::LEN]> = par::map_range(chunks, |chunk| {
-        let mut acc = [0.0f64; partial::LEN];
-        for q in chunk * CHUNK..((chunk + 1) * CHUNK).min(n) {
-            acc[partial::PLANAR] += own[q].planar as f64;
-            let m = level.confidence[q] as f64;
-            if m == 0.0 {
-                continue;
+        let mut sums = [0.0f64; partial::LEN];
+        for (local, (d_out, n_out)) in ds.iter_mut().zip(ns.iter_mut()).enumerate() {
+            let q = base + local;
+            let nq = node[q].nhat;
+            let mut gd = acc[q].point.dot(Vec3A::from(level.dirs[q])) * planar_scale;
+            let mut gn = acc[q].nhat * planar_scale;
+            sums[partial::PLANAR] += planar[q] as f64;
+            let m = level.confidence[q];
+            if m > 0.0 {
+                let c = level.face[q] as usize;
+                let r = depth[q] - scale[c] * level.depth_bar[q];
+                gd += wd * sign(r) * m * data_scale;
+                let dn = nq - Vec3A::from(level.normal_bar[q]);
+                gn += Vec3A::new(sign(dn.x), sign(dn.y), sign(dn.z)) * (wn * m * data_scale);
+                let (m, dbar) = (m as f64, level.depth_bar[q] as f64);
+                let r = depth[q] as f64 - scale[c] as f64 * dbar;
+                sums[partial::DEPTH] += r.abs() * m;
+                sums[partial::SCALE + c] -= wd as f64 * (sign(r as f32) as f64) * dbar * m;
+                sums[partial::NORMAL] += (dn.x.abs() + dn.y.abs() + dn.z.abs()) as f64 * m;
             }
-            let c = level.face[q] as usize;
-            let dbar = level.depth_bar[q] as f64;
-            let r = depth[q] as f64 - scale[c] as f64 * dbar;
-            acc[partial::DEPTH] += r.abs() * m;
-            acc[partial::SCALE + c] -= wd as f64 * (sign(r as f32) as f64) * dbar * m;
-            let dn = nhat[q] - Vec3A::from(level.normal_bar[q]);
-            acc[partial::NORMAL] += (dn.x.abs() + dn.y.abs() + dn.z.abs()) as f64 * m;
+            // Through the normalisation n̂ = n/‖n‖.
+            let len = Vec3A::from(normal[q]).length().max(EPS_LENGTH);
+            *d_out = gd;
+            *n_out = ((gn - nq * nq.dot(gn)) / len).into();
         }
-        acc
+        part[0] = sums;
     });
     let mut total = [0.0f64; partial::LEN];
-    for acc in &partials {
+    for acc in partials.iter() {
         for (t, a) in total.iter_mut().zip(acc) {
             *t += a;
         }

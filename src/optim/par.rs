@@ -1,19 +1,6 @@
 //! Data parallelism: rayon natively, a plain loop in wasm (no threads there). Callers write one
 //! body; results are identical either way (each chunk is computed independently).
 
-/// Calls `f(chunk_index, chunk)` for consecutive chunks of `chunk_len` elements.
-pub fn for_each_chunk_mut<T: Send>(data: &mut [T], chunk_len: usize, f: impl Fn(usize, &mut [T]) + Sync + Send) {
-    #[cfg(not(target_arch = "wasm32"))]
-    {
-        use rayon::prelude::*;
-        data.par_chunks_mut(chunk_len.max(1)).enumerate().for_each(|(k, c)| f(k, c));
-    }
-    #[cfg(target_arch = "wasm32")]
-    {
-        data.chunks_mut(chunk_len.max(1)).enumerate().for_each(|(k, c)| f(k, c));
-    }
-}
-
 /// Maps `0..n` to a vector, in parallel natively.
 pub fn map_range<T: Send>(n: usize, f: impl Fn(usize) -> T + Sync + Send) -> Vec<T> {
     #[cfg(not(target_arch = "wasm32"))]
@@ -47,5 +34,44 @@ pub fn for_each_chunk_pair_mut<A: Send, B: Send>(
     #[cfg(target_arch = "wasm32")]
     {
         a.chunks_mut(c).zip(b.chunks_mut(cb)).enumerate().for_each(|(k, (x, y))| f(k, x, y));
+    }
+}
+
+/// Calls `f(chunk_index, a_chunk, b_chunk, c_chunk)` over three slices cut into the same number
+/// of chunks, of `lens.0`, `lens.1` and `lens.2` elements (e.g. pixels, their values, and one
+/// per-chunk result).
+pub fn for_each_chunk3_mut<A: Send, B: Send, C: Send>(
+    a: &mut [A],
+    b: &mut [B],
+    c: &mut [C],
+    lens: (usize, usize, usize),
+    f: impl Fn(usize, &mut [A], &mut [B], &mut [C]) + Sync + Send,
+) {
+    let (la, lb, lc) = (lens.0.max(1), lens.1.max(1), lens.2.max(1));
+    #[cfg(not(target_arch = "wasm32"))]
+    {
+        use rayon::prelude::*;
+        a.par_chunks_mut(la)
+            .zip(b.par_chunks_mut(lb))
+            .zip(c.par_chunks_mut(lc))
+            .enumerate()
+            .for_each(|(k, ((x, y), z))| f(k, x, y, z));
+    }
+    #[cfg(target_arch = "wasm32")]
+    {
+        a.chunks_mut(la).zip(b.chunks_mut(lb)).zip(c.chunks_mut(lc)).enumerate().for_each(|(k, ((x, y), z))| f(k, x, y, z));
+    }
+}
+
+/// Calls `f` on every item (each one a disjoint piece of work), in parallel natively.
+pub fn for_each_item<T: Send>(items: Vec<T>, f: impl Fn(T) + Sync + Send) {
+    #[cfg(not(target_arch = "wasm32"))]
+    {
+        use rayon::prelude::*;
+        items.into_par_iter().for_each(f);
+    }
+    #[cfg(target_arch = "wasm32")]
+    {
+        items.into_iter().for_each(f);
     }
 }
