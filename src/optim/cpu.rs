@@ -10,7 +10,7 @@ use super::graph::Graph;
 use super::loss::{loss_and_gradient, Gradient, LossParts};
 use super::prepare::{Level, Problem};
 use super::solver::{
-    drive, log_geomean, Backend, FinalVars, GradientParts, LevelKernels, LevelPlan, SolveOutput, Solver,
+    drive, log_geomean, Backend, FinalVars, GradientParts, LevelKernels, LevelPlan, SolveOutput, Solver, StepRates,
 };
 use super::{RefineParams, SolveError};
 
@@ -88,11 +88,42 @@ const ADAM_CHUNK: usize = 8192;
 fn adam_step(x: &mut [f32], g: &[f32], st: &mut Adam, lr: f32, [b1, b2, eps]: [f32; 3], c1: f32, c2: f32) {
     super::par::for_each_chunk_pair_mut(x, &mut st.moments, ADAM_CHUNK, 1, |chunk, xs, ms| {
         let base = chunk * ADAM_CHUNK;
-        for (k, (x, (m, v))) in xs.iter_mut().zip(ms.iter_mut()).enumerate() {
-            let gk = g[base + k];
-            *m = b1 * *m + (1.0 - b1) * gk;
-            *v = b2 * *v + (1.0 - b2) * gk * gk;
-            *x -= lr * (*m / c1) / ((*v / c2).sqrt() + eps);
+        for (k, (x, mv)) in xs.iter_mut().zip(ms.iter_mut()).enumerate() {
+            adam_one(x, mv, g[base + k], lr, [b1, b2, eps], c1, c2);
+        }
+    });
+}
+
+/// One Adam step of one variable.
+#[inline(always)]
+fn adam_one(x: &mut f32, (m, v): &mut (f32, f32), g: f32, lr: f32, [b1, b2, eps]: [f32; 3], c1: f32, c2: f32) {
+    *m = b1 * *m + (1.0 - b1) * g;
+    *v = b2 * *v + (1.0 - b2) * g * g;
+    *x -= lr * (*m / c1) / ((*v / c2).sqrt() + eps);
+}
+
+/// The Adam step of every pixel's depth (then clamped to `[lo, hi]`) and normal, in one pass.
+/// `moments` holds per pixel the depth's and the three normal components' (m, v).
+#[allow(clippy::too_many_arguments)]
+fn adam_pixels(
+    depth: &mut [f32],
+    normal: &mut [Vec3],
+    moments: &mut [[(f32, f32); 4]],
+    grad: &Gradient,
+    step: &StepRates,
+    adam: [f32; 3],
+    [lo, hi]: [f32; 2],
+) {
+    let (c1, c2) = (step.c1, step.c2);
+    super::par::for_each_chunk3_mut(depth, normal, moments, (ADAM_CHUNK, ADAM_CHUNK, ADAM_CHUNK), |chunk, ds, ns, ms| {
+        let base = chunk * ADAM_CHUNK;
+        for (k, ((d, nrm), [md, mx, my, mz])) in ds.iter_mut().zip(ns.iter_mut()).zip(ms.iter_mut()).enumerate() {
+            let (gd, gn) = (grad.depth[base + k], grad.normal[base + k]);
+            adam_one(d, md, gd, step.lr_depth, adam, c1, c2);
+            *d = d.clamp(lo, hi);
+            adam_one(&mut nrm.x, mx, gn.x, step.lr_normal, adam, c1, c2);
+            adam_one(&mut nrm.y, my, gn.y, step.lr_normal, adam, c1, c2);
+            adam_one(&mut nrm.z, mz, gn.z, step.lr_normal, adam, c1, c2);
         }
     });
 }
@@ -106,8 +137,8 @@ pub struct CpuVars {
     normal: Vec<Vec3>,
     scales: [f32; 6],
     grad: Gradient,
-    adam_d: Adam,
-    adam_n: Adam,
+    /// Per pixel: the (m, v) of depth and of the three normal components.
+    moments: Vec<[(f32, f32); 4]>,
     adam_s: Adam,
 }
 
@@ -152,8 +183,7 @@ impl LevelKernels for CpuKernels<'_> {
             normal,
             scales,
             grad: Gradient::zeros(n),
-            adam_d: Adam::new(n),
-            adam_n: Adam::new(3 * n),
+            moments: vec![[(0.0, 0.0); 4]; n],
             adam_s: Adam::new(6),
         })
     }
@@ -178,13 +208,9 @@ impl LevelKernels for CpuKernels<'_> {
                 break; // the driver reports the divergence; the last evaluation only records the loss
             }
             let (c1, c2) = (step.c1, step.c2);
-            adam_step(&mut v.depth, &v.grad.depth, &mut v.adam_d, step.lr_depth, params.adam, c1, c2);
-            let flat_n: &mut [f32] = bytemuck::cast_slice_mut(v.normal.as_mut_slice());
-            let flat_g: &[f32] = bytemuck::cast_slice(v.grad.normal.as_slice());
-            adam_step(flat_n, flat_g, &mut v.adam_n, step.lr_normal, params.adam, c1, c2);
-            let gs: Vec<f32> = v.grad.scale.iter().map(|&g| g as f32).collect();
+            adam_pixels(&mut v.depth, &mut v.normal, &mut v.moments, &v.grad, &step, params.adam, [lo, hi]);
+            let gs: [f32; 6] = v.grad.scale.map(|g| g as f32);
             adam_step(&mut v.scales, &gs, &mut v.adam_s, step.lr_scale, params.adam, c1, c2);
-            v.depth.iter_mut().for_each(|d| *d = d.clamp(lo, hi));
             v.scales.iter_mut().for_each(|s| *s = s.max(MIN_SCALE));
             let shift = (plan.gauge - log_geomean(&v.scales)).exp();
             v.scales.iter_mut().for_each(|s| *s *= shift);
