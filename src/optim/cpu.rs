@@ -2,12 +2,13 @@
 //! clamping, the gauge after every step, the edge-aware upsampling between levels) plug into the
 //! one schedule driver, [`super::solver::drive`], that the GPU solver runs under too.
 
-use glam::Vec3;
+use glam::{Vec3, Vec4};
 
 use crate::progress::{run_ready, ProgressSink, Stage};
 
 use super::graph::Graph;
-use super::loss::{loss_and_gradient, Gradient, LossParts};
+use super::lanes;
+use super::loss::{loss_and_gradient, loss_and_gradient_loaded, Gradient, LossParts, Node};
 use super::prepare::{Level, Problem};
 use super::solver::{
     drive, log_geomean, Backend, FinalVars, GradientParts, LevelKernels, LevelPlan, SolveOutput, Solver, StepRates,
@@ -102,28 +103,45 @@ fn adam_one(x: &mut f32, (m, v): &mut (f32, f32), g: f32, lr: f32, [b1, b2, eps]
     *x -= lr * (*m / c1) / ((*v / c2).sqrt() + eps);
 }
 
-/// The Adam step of every pixel's depth (then clamped to `[lo, hi]`) and normal, in one pass.
-/// `moments` holds per pixel the depth's and the three normal components' (m, v).
+/// The Adam step of every pixel's depth (then clamped to `[lo, hi]`) and normal, in one pass:
+/// the four variables of a pixel are the four lanes of one [`Vec4`], each lane computed exactly
+/// as [`adam_one`] would. `moments` holds per pixel the lanes' m and v.
+/// The pixels' n̂ and P for the next evaluation are written in the same pass.
 #[allow(clippy::too_many_arguments)]
 fn adam_pixels(
     depth: &mut [f32],
     normal: &mut [Vec3],
-    moments: &mut [[(f32, f32); 4]],
-    grad: &Gradient,
+    moments: &mut [[Vec4; 2]],
+    grad: &mut Gradient,
+    dirs: &[Vec3],
     step: &StepRates,
-    adam: [f32; 3],
+    [b1, b2, eps]: [f32; 3],
     [lo, hi]: [f32; 2],
 ) {
-    let (c1, c2) = (step.c1, step.c2);
-    super::par::for_each_chunk3_mut(depth, normal, moments, (ADAM_CHUNK, ADAM_CHUNK, ADAM_CHUNK), |chunk, ds, ns, ms| {
+    let lr = Vec4::new(step.lr_depth, step.lr_normal, step.lr_normal, step.lr_normal);
+    let (c1, c2) = (Vec4::splat(step.c1), Vec4::splat(step.c2));
+    let (b1, b2, eps) = (Vec4::splat(b1), Vec4::splat(b2), Vec4::splat(eps));
+    let (one_b1, one_b2) = (Vec4::ONE - b1, Vec4::ONE - b2);
+    let (grad_d, grad_n, nodes) = grad.step_view();
+    let work: Vec<_> = depth
+        .chunks_mut(ADAM_CHUNK)
+        .zip(normal.chunks_mut(ADAM_CHUNK))
+        .zip(moments.chunks_mut(ADAM_CHUNK))
+        .zip(nodes.chunks_mut(ADAM_CHUNK))
+        .enumerate()
+        .collect();
+    super::par::for_each_item(work, |(chunk, (((ds, ns), ms), nodes))| {
         let base = chunk * ADAM_CHUNK;
-        for (k, ((d, nrm), [md, mx, my, mz])) in ds.iter_mut().zip(ns.iter_mut()).zip(ms.iter_mut()).enumerate() {
-            let (gd, gn) = (grad.depth[base + k], grad.normal[base + k]);
-            adam_one(d, md, gd, step.lr_depth, adam, c1, c2);
-            *d = d.clamp(lo, hi);
-            adam_one(&mut nrm.x, mx, gn.x, step.lr_normal, adam, c1, c2);
-            adam_one(&mut nrm.y, my, gn.y, step.lr_normal, adam, c1, c2);
-            adam_one(&mut nrm.z, mz, gn.z, step.lr_normal, adam, c1, c2);
+        let pixels = ds.iter_mut().zip(ns.iter_mut()).zip(ms.iter_mut()).zip(nodes.iter_mut());
+        for (k, (((d, nrm), [m, v]), node)) in pixels.enumerate() {
+            let (gd, gn) = (grad_d[base + k], grad_n[base + k]);
+            let g = Vec4::new(gd, gn.x, gn.y, gn.z);
+            *m = b1 * *m + one_b1 * g;
+            *v = b2 * *v + one_b2 * g * g;
+            let x = Vec4::new(*d, nrm.x, nrm.y, nrm.z) - lr * (*m / c1) / (lanes::sqrt(*v / c2) + eps);
+            *d = x.x.clamp(lo, hi);
+            *nrm = Vec3::new(x.y, x.z, x.w);
+            *node = Node::new(dirs[base + k], *d, *nrm);
         }
     });
 }
@@ -137,8 +155,8 @@ pub struct CpuVars {
     normal: Vec<Vec3>,
     scales: [f32; 6],
     grad: Gradient,
-    /// Per pixel: the (m, v) of depth and of the three normal components.
-    moments: Vec<[(f32, f32); 4]>,
+    /// Per pixel: m and v of (depth, n.x, n.y, n.z).
+    moments: Vec<[Vec4; 2]>,
     adam_s: Adam,
 }
 
@@ -178,12 +196,14 @@ impl LevelKernels for CpuKernels<'_> {
         };
         depth.iter_mut().for_each(|d| *d = d.clamp(lo, hi));
         let n = level.len();
+        let mut grad = Gradient::zeros(n);
+        grad.load(level, &depth, &normal);
         Ok(CpuVars {
             depth,
             normal,
             scales,
-            grad: Gradient::zeros(n),
-            moments: vec![[(0.0, 0.0); 4]; n],
+            grad,
+            moments: vec![[Vec4::ZERO; 2]; n],
             adam_s: Adam::new(6),
         })
     }
@@ -201,14 +221,14 @@ impl LevelKernels for CpuKernels<'_> {
         let params = self.params;
         let (lo, hi) = (params.min_depth_m, params.max_depth_m);
         for it in first..=last {
-            let parts = loss_and_gradient(level, graph, &v.depth, &v.normal, &v.scales, params, &mut v.grad);
+            let parts = loss_and_gradient_loaded(level, graph, &v.depth, &v.normal, &v.scales, params, &mut v.grad);
             losses.push(parts);
             let step = plan.step(params, it);
             if !parts.total.is_finite() || !step.update {
                 break; // the driver reports the divergence; the last evaluation only records the loss
             }
             let (c1, c2) = (step.c1, step.c2);
-            adam_pixels(&mut v.depth, &mut v.normal, &mut v.moments, &v.grad, &step, params.adam, [lo, hi]);
+            adam_pixels(&mut v.depth, &mut v.normal, &mut v.moments, &mut v.grad, &level.dirs, &step, params.adam, [lo, hi]);
             let gs: [f32; 6] = v.grad.scale.map(|g| g as f32);
             adam_step(&mut v.scales, &gs, &mut v.adam_s, step.lr_scale, params.adam, c1, c2);
             v.scales.iter_mut().for_each(|s| *s = s.max(MIN_SCALE));

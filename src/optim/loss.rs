@@ -18,9 +18,10 @@
 //! Rows are processed in bands, even bands in parallel and then odd ones, so that no two
 //! threads write to the same pixel; the layout of the sums depends only on the image size.
 
-use glam::{Vec3, Vec3A};
+use glam::{Vec3, Vec3A, Vec4};
 
 use super::graph::Graph;
+use super::lanes;
 use super::par;
 use super::prepare::Level;
 use super::RefineParams;
@@ -96,9 +97,18 @@ impl Gradient {
 
 /// A pixel as its neighbours see it (32 bytes: one load pair per edge).
 #[derive(Clone, Copy, Debug, Default)]
-struct Node {
+pub(crate) struct Node {
     nhat: Vec3A,
     point: Vec3A,
+}
+
+impl Node {
+    /// n̂ = n/‖n‖ (−S for a zero n) and P = D·S.
+    #[inline(always)]
+    pub(crate) fn new(dir: Vec3, depth: f32, normal: Vec3) -> Self {
+        let s = Vec3A::from(dir);
+        Self { nhat: Vec3A::from(normal).normalize_or(-s), point: s * depth }
+    }
 }
 
 /// What the edge pass accumulates per pixel.
@@ -133,23 +143,49 @@ pub fn loss_and_gradient(
     p: &RefineParams,
     grad: &mut Gradient,
 ) -> LossParts {
-    let n = level.len();
-    if grad.node.len() != n {
-        *grad = Gradient::zeros(n);
-    }
-    let dirs = &level.dirs;
-    // n̂ and P per pixel, and the accumulators cleared.
-    par::for_each_chunk_pair_mut(&mut grad.node, &mut grad.acc, CHUNK, 1, |chunk, nodes, accs| {
-        let base = chunk * CHUNK;
-        for (local, (o, a)) in nodes.iter_mut().zip(accs.iter_mut()).enumerate() {
-            let i = base + local;
-            let s = Vec3A::from(dirs[i]);
-            *o = Node { nhat: Vec3A::from(normal[i]).normalize_or(-s), point: s * depth[i] };
-            *a = Acc::default();
-        }
-    });
+    grad.load(level, depth, normal);
+    loss_and_gradient_loaded(level, graph, depth, normal, scale, p, grad)
+}
+
+/// [`loss_and_gradient`] when `grad` already holds n̂ and P of (`depth`, `normal`) (from
+/// [`Gradient::load`] or the previous step, [`Gradient::step_view`]).
+pub(crate) fn loss_and_gradient_loaded(
+    level: &Level,
+    graph: &Graph,
+    depth: &[f32],
+    normal: &[Vec3],
+    scale: &[f32; 6],
+    p: &RefineParams,
+    grad: &mut Gradient,
+) -> LossParts {
     edge_pass(graph, level.grid.width(), &grad.node, &mut grad.acc, &mut grad.planar, p.alpha);
     finish(level, depth, normal, scale, p, grad)
+}
+
+impl Gradient {
+    /// Computes n̂ and P per pixel from (`depth`, `normal`), and clears the accumulators.
+    pub(crate) fn load(&mut self, level: &Level, depth: &[f32], normal: &[Vec3]) {
+        let n = level.len();
+        if self.node.len() != n {
+            *self = Gradient::zeros(n);
+        }
+        let dirs = &level.dirs;
+        par::for_each_chunk_pair_mut(&mut self.node, &mut self.acc, CHUNK, 1, |chunk, nodes, accs| {
+            let base = chunk * CHUNK;
+            for (local, (o, a)) in nodes.iter_mut().zip(accs.iter_mut()).enumerate() {
+                let i = base + local;
+                *o = Node::new(dirs[i], depth[i], normal[i]);
+                *a = Acc::default();
+            }
+        });
+    }
+
+    /// What an optimiser step needs: ∂L/∂D and ∂L/∂n to read, and the per-pixel n̂ and P to
+    /// write for the updated variables ([`Node::new`]), so that the next evaluation can start
+    /// with [`loss_and_gradient_loaded`].
+    pub(crate) fn step_view(&mut self) -> (&[f32], &[Vec3], &mut [Node]) {
+        (&self.depth, &self.normal, &mut self.node)
+    }
 }
 
 /// Rows per band of the edge pass: at least twice the graph's row reach, so that the rows two
@@ -168,7 +204,6 @@ fn edge_pass(graph: &Graph, width: usize, node: &[Node], acc: &mut [Acc], planar
     let reach = graph.reach;
     let band = band_rows(height, reach);
     let bands = height.div_ceil(band);
-    let k = graph.k;
     for phase in 0..2 {
         // (first pixel of the band, its pixels in `planar`, the rows it may write in `acc`).
         let mut work = Vec::with_capacity(bands / 2 + 1);
@@ -187,51 +222,128 @@ fn edge_pass(graph: &Graph, width: usize, node: &[Node], acc: &mut [Acc], planar
                 work.push((b * band * width, lo, own, piece));
             }
         }
+        #[cfg(target_arch = "x86_64")]
+        let avx = std::arch::is_x86_feature_detected!("avx");
         par::for_each_item(work, |(first, acc_base, own_planar, acc_piece)| {
-            let mut plane_edges: Vec<(u32, f32)> = Vec::with_capacity(k);
-            for (local, planar_out) in own_planar.iter_mut().enumerate() {
-                let i = first + local;
-                let Node { nhat: ni, point: pi } = node[i];
-                let mut sum_e2 = 0.0f32;
-                let mut sum_we = 0.0f32;
-                let mut grad_n_plane = Vec3A::ZERO;
-                let mut smooth = 0.0f32;
-                let mut grad_n_smooth = Vec3A::ZERO;
-                plane_edges.clear();
-                let edges = i * k..(i + 1) * k;
-                for (&j, &w) in graph.nbr[edges.clone()].iter().zip(&graph.weight[edges]) {
-                    if w == 0.0 {
-                        continue;
-                    }
-                    let nj = node[j as usize];
-                    let diff = pi - nj.point;
-                    let e = w * ni.dot(diff);
-                    let ew = e * w;
-                    sum_e2 += e * e;
-                    sum_we += ew;
-                    grad_n_plane += diff * ew;
-                    let dn = ni - nj.nhat;
-                    let h = (dn.length_squared() + EPS_NORMAL).sqrt();
-                    let f = w / h;
-                    smooth += w * h;
-                    grad_n_smooth += dn * f;
-                    // ∂h_ij/∂n̂_j = −(n̂_i − n̂_j)/h_ij.
-                    acc_piece[j as usize - acc_base].nhat -= dn * (alpha * f);
-                    plane_edges.push((j, ew));
-                }
-                let g = (sum_e2 + EPS_PLANE).sqrt();
-                let inv_g = 1.0 / g;
-                // ∂g_i/∂P_j = −(e_ij/g_i) w_ij n̂_i.
-                for &(j, ew) in &plane_edges {
-                    acc_piece[j as usize - acc_base].point -= ni * (ew * inv_g);
-                }
-                let own = &mut acc_piece[i - acc_base];
-                own.point += ni * (sum_we * inv_g);
-                own.nhat += grad_n_plane * inv_g + grad_n_smooth * alpha;
-                *planar_out = g + alpha * smooth;
+            let band = Band { first, graph, node, acc: acc_piece, acc_base, alpha };
+            #[cfg(target_arch = "x86_64")]
+            if avx {
+                // SAFETY: the CPU has AVX (checked above).
+                unsafe { band.run_avx(own_planar) };
+                return;
             }
+            band.run(own_planar);
         });
     }
+}
+
+/// One band of the edge pass: its pixels from `first` on, and the accumulators it may write
+/// (`acc`, holding pixels from `acc_base` on).
+struct Band<'a> {
+    first: usize,
+    graph: &'a Graph,
+    node: &'a [Node],
+    acc: &'a mut [Acc],
+    acc_base: usize,
+    alpha: f32,
+}
+
+impl Band<'_> {
+    /// Runs the band, writing each pixel's g_i + α Σ_j w_ij h_ij to `planar`.
+    #[inline(always)]
+    fn run(self, planar: &mut [f32]) {
+        let Band { first, graph, node, acc, acc_base, alpha } = self;
+        let mut plane_blocks: Vec<([usize; 4], Vec4)> = Vec::with_capacity(graph.k.div_ceil(4));
+        for (local, planar_out) in planar.iter_mut().enumerate() {
+            *planar_out = pixel_edges(first + local, graph, node, acc, acc_base, alpha, &mut plane_blocks);
+        }
+    }
+
+    /// [`Band::run`] compiled for AVX: the same SSE operations (no FMA: identical results) in
+    /// the three-operand encoding, which spares the register copies of the loop.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx")]
+    unsafe fn run_avx(self, planar: &mut [f32]) {
+        self.run(planar)
+    }
+}
+
+/// Pixel i's edges, four at a time (lanes = edges; a last partial block is padded with i
+/// itself at weight 0, which adds nothing): its own terms into `acc[i]`, and the terms that
+/// land on each neighbour j into `acc[j]` (`acc` holds pixels from `acc_base` on). Returns
+/// g_i + α Σ_j w_ij h_ij.
+#[inline(always)]
+fn pixel_edges(
+    i: usize,
+    graph: &Graph,
+    node: &[Node],
+    acc: &mut [Acc],
+    acc_base: usize,
+    alpha: f32,
+    plane_blocks: &mut Vec<([usize; 4], Vec4)>,
+) -> f32 {
+    let k = graph.k;
+    let Node { nhat: ni, point: pi } = node[i];
+    let (nx, ny, nz) = (Vec4::splat(ni.x), Vec4::splat(ni.y), Vec4::splat(ni.z));
+    let (px, py, pz) = (Vec4::splat(pi.x), Vec4::splat(pi.y), Vec4::splat(pi.z));
+    let eps_n = Vec4::splat(EPS_NORMAL);
+    let mut sum_e2 = Vec4::ZERO;
+    let mut sum_we = Vec4::ZERO;
+    let mut gp = [Vec4::ZERO; 3];
+    let mut smooth = Vec4::ZERO;
+    let mut gs = [Vec4::ZERO; 3];
+    plane_blocks.clear();
+    let nbr = &graph.nbr[i * k..(i + 1) * k];
+    let weight = &graph.weight[i * k..(i + 1) * k];
+    for (js, ws) in nbr.chunks(4).zip(weight.chunks(4)) {
+        let mut j = [i; 4];
+        let mut w = [0.0f32; 4];
+        for l in 0..js.len() {
+            (j[l], w[l]) = (js[l] as usize, ws[l]);
+        }
+        let w = Vec4::from_array(w);
+        let q = [node[j[0]], node[j[1]], node[j[2]], node[j[3]]];
+        let [qx, qy, qz] = lanes::transpose(q[0].point, q[1].point, q[2].point, q[3].point);
+        let [mx, my, mz] = lanes::transpose(q[0].nhat, q[1].nhat, q[2].nhat, q[3].nhat);
+        let (dx, dy, dz) = (px - qx, py - qy, pz - qz);
+        let e = w * (nx * dx + ny * dy + nz * dz);
+        let ew = e * w;
+        sum_e2 += e * e;
+        sum_we += ew;
+        gp[0] += dx * ew;
+        gp[1] += dy * ew;
+        gp[2] += dz * ew;
+        let (ex, ey, ez) = (nx - mx, ny - my, nz - mz);
+        let h = lanes::sqrt(ex * ex + ey * ey + ez * ez + eps_n);
+        let f = w / h;
+        smooth += w * h;
+        gs[0] += ex * f;
+        gs[1] += ey * f;
+        gs[2] += ez * f;
+        // ∂h_ij/∂n̂_j = −(n̂_i − n̂_j)/h_ij.
+        let af = f * alpha;
+        let to_j = lanes::untranspose(ex * af, ey * af, ez * af);
+        for l in 0..4 {
+            acc[j[l] - acc_base].nhat -= to_j[l];
+        }
+        plane_blocks.push((j, ew));
+    }
+    let g = (sum_e2.element_sum() + EPS_PLANE).sqrt();
+    let inv_g = 1.0 / g;
+    // ∂g_i/∂P_j = −(e_ij/g_i) w_ij n̂_i.
+    for &(j, ew) in plane_blocks.iter() {
+        let c = ew * inv_g;
+        let to_j = lanes::untranspose(nx * c, ny * c, nz * c);
+        for l in 0..4 {
+            acc[j[l] - acc_base].point -= to_j[l];
+        }
+    }
+    let grad_n_plane = Vec3A::new(gp[0].element_sum(), gp[1].element_sum(), gp[2].element_sum());
+    let grad_n_smooth = Vec3A::new(gs[0].element_sum(), gs[1].element_sum(), gs[2].element_sum());
+    let own = &mut acc[i - acc_base];
+    own.point += ni * (sum_we.element_sum() * inv_g);
+    own.nhat += grad_n_plane * inv_g + grad_n_smooth * alpha;
+    g + alpha * smooth.element_sum()
 }
 
 /// The per-pixel end of the gradient (scaling, data terms, the normalisation n̂ = n/‖n‖) and the
@@ -250,19 +362,28 @@ fn finish(
     let data_scale = 1.0 / level.confidence_sum;
     let (wd, wn) = (p.w_depth, p.w_normal);
     let Gradient { depth: depth_out, normal: normal_out, node, acc, planar, partials, .. } = grad;
-    let (node, acc, planar) = (&*node, &*acc, &*planar);
+    let (node, planar) = (&*node, &*planar);
     depth_out.resize(n, 0.0);
     normal_out.resize(n, Vec3::ZERO);
     partials.clear();
     partials.resize(n.div_ceil(CHUNK), [0.0; partial::LEN]);
-    par::for_each_chunk3_mut(depth_out, normal_out, partials, (CHUNK, CHUNK, 1), |chunk, ds, ns, part| {
+    // The accumulators are read and cleared for the next evaluation in the same pass.
+    let work: Vec<_> = depth_out
+        .chunks_mut(CHUNK)
+        .zip(normal_out.chunks_mut(CHUNK))
+        .zip(acc.chunks_mut(CHUNK))
+        .zip(partials.iter_mut())
+        .enumerate()
+        .collect();
+    par::for_each_item(work, |(chunk, (((ds, ns), accs), part))| {
         let base = chunk * CHUNK;
         let mut sums = [0.0f64; partial::LEN];
-        for (local, (d_out, n_out)) in ds.iter_mut().zip(ns.iter_mut()).enumerate() {
+        for (local, ((d_out, n_out), a)) in ds.iter_mut().zip(ns.iter_mut()).zip(accs.iter_mut()).enumerate() {
             let q = base + local;
             let nq = node[q].nhat;
-            let mut gd = acc[q].point.dot(Vec3A::from(level.dirs[q])) * planar_scale;
-            let mut gn = acc[q].nhat * planar_scale;
+            let Acc { point: acc_point, nhat: acc_nhat } = std::mem::take(a);
+            let mut gd = acc_point.dot(Vec3A::from(level.dirs[q])) * planar_scale;
+            let mut gn = acc_nhat * planar_scale;
             sums[partial::PLANAR] += planar[q] as f64;
             let m = level.confidence[q];
             if m > 0.0 {
@@ -282,7 +403,7 @@ fn finish(
             *d_out = gd;
             *n_out = ((gn - nq * nq.dot(gn)) / len).into();
         }
-        part[0] = sums;
+        *part = sums;
     });
     let mut total = [0.0f64; partial::LEN];
     for acc in partials.iter() {

@@ -28,6 +28,7 @@ pub mod cpu;
 pub mod graph;
 pub mod linalg;
 pub mod loss;
+mod lanes;
 mod par;
 pub mod prepare;
 pub mod solver;

@@ -37,32 +37,6 @@ pub fn for_each_chunk_pair_mut<A: Send, B: Send>(
     }
 }
 
-/// Calls `f(chunk_index, a_chunk, b_chunk, c_chunk)` over three slices cut into the same number
-/// of chunks, of `lens.0`, `lens.1` and `lens.2` elements (e.g. pixels, their values, and one
-/// per-chunk result).
-pub fn for_each_chunk3_mut<A: Send, B: Send, C: Send>(
-    a: &mut [A],
-    b: &mut [B],
-    c: &mut [C],
-    lens: (usize, usize, usize),
-    f: impl Fn(usize, &mut [A], &mut [B], &mut [C]) + Sync + Send,
-) {
-    let (la, lb, lc) = (lens.0.max(1), lens.1.max(1), lens.2.max(1));
-    #[cfg(not(target_arch = "wasm32"))]
-    {
-        use rayon::prelude::*;
-        a.par_chunks_mut(la)
-            .zip(b.par_chunks_mut(lb))
-            .zip(c.par_chunks_mut(lc))
-            .enumerate()
-            .for_each(|(k, ((x, y), z))| f(k, x, y, z));
-    }
-    #[cfg(target_arch = "wasm32")]
-    {
-        a.chunks_mut(la).zip(b.chunks_mut(lb)).zip(c.chunks_mut(lc)).enumerate().for_each(|(k, ((x, y), z))| f(k, x, y, z));
-    }
-}
-
 /// Calls `f` on every item (each one a disjoint piece of work), in parallel natively.
 pub fn for_each_item<T: Send>(items: Vec<T>, f: impl Fn(T) + Sync + Send) {
     #[cfg(not(target_arch = "wasm32"))]

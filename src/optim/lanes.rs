@@ -1,0 +1,103 @@
+//! Four f32 lanes for the solver's edge loop: a pixel's edges four at a time. [`Vec4`] is the
+//! lane type (SSE2 on x86_64, plain arrays elsewhere); this module adds what glam lacks: a
+//! lane-wise square root in one instruction, and the transposes between four [`Vec3A`] (one
+//! per edge) and three lane vectors (x, y, z of the four edges). Every operation is IEEE
+//! single precision on every target, so the results do not depend on which path is compiled.
+
+use glam::{Vec3A, Vec4};
+
+#[cfg(target_arch = "x86_64")]
+use std::arch::x86_64::*;
+
+/// √v per lane (correctly rounded, as f32::sqrt).
+#[inline(always)]
+#[allow(unused_unsafe)] // SSE2 is always there on x86_64; older compilers still want `unsafe`.
+pub fn sqrt(v: Vec4) -> Vec4 {
+    #[cfg(target_arch = "x86_64")]
+    {
+        unsafe { _mm_sqrt_ps(v.into()).into() }
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        v.sqrt()
+    }
+}
+
+/// The x, y and z of four vectors as three lane vectors.
+#[inline(always)]
+#[allow(unused_unsafe)]
+pub fn transpose(a: Vec3A, b: Vec3A, c: Vec3A, d: Vec3A) -> [Vec4; 3] {
+    #[cfg(target_arch = "x86_64")]
+    {
+        unsafe {
+            let (a, b, c, d): (__m128, __m128, __m128, __m128) = (a.into(), b.into(), c.into(), d.into());
+            let ab_lo = _mm_unpacklo_ps(a, b); // ax bx ay by
+            let cd_lo = _mm_unpacklo_ps(c, d); // cx dx cy dy
+            let ab_hi = _mm_unpackhi_ps(a, b); // az bz ..
+            let cd_hi = _mm_unpackhi_ps(c, d); // cz dz ..
+            [
+                _mm_movelh_ps(ab_lo, cd_lo).into(),
+                _mm_movehl_ps(cd_lo, ab_lo).into(),
+                _mm_movelh_ps(ab_hi, cd_hi).into(),
+            ]
+        }
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        [Vec4::new(a.x, b.x, c.x, d.x), Vec4::new(a.y, b.y, c.y, d.y), Vec4::new(a.z, b.z, c.z, d.z)]
+    }
+}
+
+/// The inverse of [`transpose`]: lane l of x, y, z as the l-th vector.
+#[inline(always)]
+#[allow(unused_unsafe)]
+pub fn untranspose(x: Vec4, y: Vec4, z: Vec4) -> [Vec3A; 4] {
+    #[cfg(target_arch = "x86_64")]
+    {
+        unsafe {
+            let (x, y, z): (__m128, __m128, __m128) = (x.into(), y.into(), z.into());
+            let zero = _mm_setzero_ps();
+            let xy_lo = _mm_unpacklo_ps(x, y); // x0 y0 x1 y1
+            let xy_hi = _mm_unpackhi_ps(x, y); // x2 y2 x3 y3
+            let z_lo = _mm_unpacklo_ps(z, zero); // z0 0 z1 0
+            let z_hi = _mm_unpackhi_ps(z, zero); // z2 0 z3 0
+            [
+                _mm_movelh_ps(xy_lo, z_lo).into(),
+                _mm_movehl_ps(z_lo, xy_lo).into(),
+                _mm_movelh_ps(xy_hi, z_hi).into(),
+                _mm_movehl_ps(z_hi, xy_hi).into(),
+            ]
+        }
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        [
+            Vec3A::new(x.x, y.x, z.x),
+            Vec3A::new(x.y, y.y, z.y),
+            Vec3A::new(x.z, y.z, z.z),
+            Vec3A::new(x.w, y.w, z.w),
+        ]
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn transposes_invert_each_other_and_sqrt_is_per_lane() {
+        let v = [
+            Vec3A::new(1.0, 2.0, 3.0),
+            Vec3A::new(4.0, 5.0, 6.0),
+            Vec3A::new(7.0, 8.0, 9.0),
+            Vec3A::new(10.0, 11.0, 12.0),
+        ];
+        let [x, y, z] = transpose(v[0], v[1], v[2], v[3]);
+        assert_eq!(x, Vec4::new(1.0, 4.0, 7.0, 10.0));
+        assert_eq!(y, Vec4::new(2.0, 5.0, 8.0, 11.0));
+        assert_eq!(z, Vec4::new(3.0, 6.0, 9.0, 12.0));
+        assert_eq!(untranspose(x, y, z), v);
+        let s = sqrt(Vec4::new(4.0, 9.0, 2.0, 0.0));
+        assert_eq!(s, Vec4::new(2.0, 3.0, 2f32.sqrt(), 0.0));
+    }
+}
