@@ -198,14 +198,7 @@ impl LevelKernels for CpuKernels<'_> {
         let n = level.len();
         let mut grad = Gradient::zeros(n);
         grad.load(level, &depth, &normal);
-        Ok(CpuVars {
-            depth,
-            normal,
-            scales,
-            grad,
-            moments: vec![[Vec4::ZERO; 2]; n],
-            adam_s: Adam::new(6),
-        })
+        Ok(CpuVars { depth, normal, scales, grad, moments: vec![[Vec4::ZERO; 2]; n], adam_s: Adam::new(6) })
     }
 
     async fn run(
@@ -228,7 +221,16 @@ impl LevelKernels for CpuKernels<'_> {
                 break; // the driver reports the divergence; the last evaluation only records the loss
             }
             let (c1, c2) = (step.c1, step.c2);
-            adam_pixels(&mut v.depth, &mut v.normal, &mut v.moments, &mut v.grad, &level.dirs, &step, params.adam, [lo, hi]);
+            adam_pixels(
+                &mut v.depth,
+                &mut v.normal,
+                &mut v.moments,
+                &mut v.grad,
+                &level.dirs,
+                &step,
+                params.adam,
+                [lo, hi],
+            );
             let gs: [f32; 6] = v.grad.scale.map(|g| g as f32);
             adam_step(&mut v.scales, &gs, &mut v.adam_s, step.lr_scale, params.adam, c1, c2);
             v.scales.iter_mut().for_each(|s| *s = s.max(MIN_SCALE));

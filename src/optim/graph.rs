@@ -98,9 +98,8 @@ impl Graph {
         let inv_2s = 1.0 / (2.0 * sigma_spatial * sigma_spatial);
         // The spatial term per window offset, and the guide's points P = D·S, computed once.
         let side = 2 * r as usize + 1;
-        let spatial: Vec<f32> = (-r..=r)
-            .flat_map(|dy| (-r..=r).map(move |dx| (dx * dx + dy * dy) as f32 * inv_2s))
-            .collect();
+        let spatial: Vec<f32> =
+            (-r..=r).flat_map(|dy| (-r..=r).map(move |dx| (dx * dx + dy * dy) as f32 * inv_2s)).collect();
         let guide = geometry.map(|g| {
             let points: Vec<Vec3> = par::map_range(n, |i| g.dirs[i] * g.depth_m[i]);
             (g, points, 2.0 * g.sigma_rel * g.sigma_rel)

@@ -35,11 +35,7 @@ pub fn transpose(a: Vec3A, b: Vec3A, c: Vec3A, d: Vec3A) -> [Vec4; 3] {
             let cd_lo = _mm_unpacklo_ps(c, d); // cx dx cy dy
             let ab_hi = _mm_unpackhi_ps(a, b); // az bz ..
             let cd_hi = _mm_unpackhi_ps(c, d); // cz dz ..
-            [
-                _mm_movelh_ps(ab_lo, cd_lo).into(),
-                _mm_movehl_ps(cd_lo, ab_lo).into(),
-                _mm_movelh_ps(ab_hi, cd_hi).into(),
-            ]
+            [_mm_movelh_ps(ab_lo, cd_lo).into(), _mm_movehl_ps(cd_lo, ab_lo).into(), _mm_movelh_ps(ab_hi, cd_hi).into()]
         }
     }
     #[cfg(not(target_arch = "x86_64"))]
@@ -71,12 +67,7 @@ pub fn untranspose(x: Vec4, y: Vec4, z: Vec4) -> [Vec3A; 4] {
     }
     #[cfg(not(target_arch = "x86_64"))]
     {
-        [
-            Vec3A::new(x.x, y.x, z.x),
-            Vec3A::new(x.y, y.y, z.y),
-            Vec3A::new(x.z, y.z, z.z),
-            Vec3A::new(x.w, y.w, z.w),
-        ]
+        [Vec3A::new(x.x, y.x, z.x), Vec3A::new(x.y, y.y, z.y), Vec3A::new(x.z, y.z, z.z), Vec3A::new(x.w, y.w, z.w)]
     }
 }
 
