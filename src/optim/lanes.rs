@@ -19,7 +19,7 @@ pub fn sqrt(v: Vec4) -> Vec4 {
     }
     #[cfg(not(target_arch = "x86_64"))]
     {
-        v.sqrt()
+        portable::sqrt(v)
     }
 }
 
@@ -40,7 +40,7 @@ pub fn transpose(a: Vec3A, b: Vec3A, c: Vec3A, d: Vec3A) -> [Vec4; 3] {
     }
     #[cfg(not(target_arch = "x86_64"))]
     {
-        [Vec4::new(a.x, b.x, c.x, d.x), Vec4::new(a.y, b.y, c.y, d.y), Vec4::new(a.z, b.z, c.z, d.z)]
+        portable::transpose(a, b, c, d)
     }
 }
 
@@ -67,6 +67,27 @@ pub fn untranspose(x: Vec4, y: Vec4, z: Vec4) -> [Vec3A; 4] {
     }
     #[cfg(not(target_arch = "x86_64"))]
     {
+        portable::untranspose(x, y, z)
+    }
+}
+
+/// The same operations without SSE (every target but x86_64; tested against SSE there).
+#[cfg_attr(target_arch = "x86_64", allow(dead_code))]
+mod portable {
+    use glam::{Vec3A, Vec4};
+
+    #[inline(always)]
+    pub fn sqrt(v: Vec4) -> Vec4 {
+        v.sqrt()
+    }
+
+    #[inline(always)]
+    pub fn transpose(a: Vec3A, b: Vec3A, c: Vec3A, d: Vec3A) -> [Vec4; 3] {
+        [Vec4::new(a.x, b.x, c.x, d.x), Vec4::new(a.y, b.y, c.y, d.y), Vec4::new(a.z, b.z, c.z, d.z)]
+    }
+
+    #[inline(always)]
+    pub fn untranspose(x: Vec4, y: Vec4, z: Vec4) -> [Vec3A; 4] {
         [Vec3A::new(x.x, y.x, z.x), Vec3A::new(x.y, y.y, z.y), Vec3A::new(x.z, y.z, z.z), Vec3A::new(x.w, y.w, z.w)]
     }
 }
@@ -90,5 +111,10 @@ mod tests {
         assert_eq!(untranspose(x, y, z), v);
         let s = sqrt(Vec4::new(4.0, 9.0, 2.0, 0.0));
         assert_eq!(s, Vec4::new(2.0, 3.0, 2f32.sqrt(), 0.0));
+        // The portable path gives the same lanes, bit for bit.
+        assert_eq!(portable::transpose(v[0], v[1], v[2], v[3]), [x, y, z]);
+        assert_eq!(portable::untranspose(x, y, z), v);
+        let odd = Vec4::new(1e-12, 3.0, 1e30, 0.7);
+        assert_eq!(portable::sqrt(odd).to_array().map(f32::to_bits), sqrt(odd).to_array().map(f32::to_bits));
     }
 }
