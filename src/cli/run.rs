@@ -325,11 +325,7 @@ pub fn run_one(
 /// Median |ln D_i − ln D_j| over horizontally/vertically adjacent pixels from different faces,
 /// before (the naive merge of the metric faces, `faces`) and after refinement: the scale jump at
 /// the cube seams.
-pub fn seam_jump_stats(
-    r: &rpg360::optim::RefineResult,
-    faces: &rpg360::FaceSet<f32>,
-    face_size: usize,
-) -> (f64, f64) {
+pub fn seam_jump_stats(r: &rpg360::optim::RefineResult, faces: &rpg360::FaceSet<f32>, face_size: usize) -> (f64, f64) {
     let (w, h) = (r.face_index.width, r.face_index.height);
     let f = &r.face_index.pixels;
     let stat = |d: &[f32]| -> f64 {

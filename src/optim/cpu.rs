@@ -2,15 +2,16 @@
 //! clamping, the gauge after every step, the edge-aware upsampling between levels) plug into the
 //! one schedule driver, [`super::solver::drive`], that the GPU solver runs under too.
 
-use glam::Vec3;
+use glam::{Vec3, Vec4};
 
 use crate::progress::{run_ready, ProgressSink, Stage};
 
 use super::graph::Graph;
-use super::loss::{loss_and_gradient, Gradient, LossParts};
+use super::lanes;
+use super::loss::{loss_and_gradient, loss_and_gradient_loaded, Gradient, LossParts, Node};
 use super::prepare::{Level, Problem};
 use super::solver::{
-    drive, log_geomean, Backend, FinalVars, GradientParts, LevelKernels, LevelPlan, SolveOutput, Solver,
+    drive, log_geomean, Backend, FinalVars, GradientParts, LevelKernels, LevelPlan, SolveOutput, Solver, StepRates,
 };
 use super::{RefineParams, SolveError};
 
@@ -88,11 +89,59 @@ const ADAM_CHUNK: usize = 8192;
 fn adam_step(x: &mut [f32], g: &[f32], st: &mut Adam, lr: f32, [b1, b2, eps]: [f32; 3], c1: f32, c2: f32) {
     super::par::for_each_chunk_pair_mut(x, &mut st.moments, ADAM_CHUNK, 1, |chunk, xs, ms| {
         let base = chunk * ADAM_CHUNK;
-        for (k, (x, (m, v))) in xs.iter_mut().zip(ms.iter_mut()).enumerate() {
-            let gk = g[base + k];
-            *m = b1 * *m + (1.0 - b1) * gk;
-            *v = b2 * *v + (1.0 - b2) * gk * gk;
-            *x -= lr * (*m / c1) / ((*v / c2).sqrt() + eps);
+        for (k, (x, mv)) in xs.iter_mut().zip(ms.iter_mut()).enumerate() {
+            adam_one(x, mv, g[base + k], lr, [b1, b2, eps], c1, c2);
+        }
+    });
+}
+
+/// One Adam step of one variable.
+#[inline(always)]
+fn adam_one(x: &mut f32, (m, v): &mut (f32, f32), g: f32, lr: f32, [b1, b2, eps]: [f32; 3], c1: f32, c2: f32) {
+    *m = b1 * *m + (1.0 - b1) * g;
+    *v = b2 * *v + (1.0 - b2) * g * g;
+    *x -= lr * (*m / c1) / ((*v / c2).sqrt() + eps);
+}
+
+/// The Adam step of every pixel's depth (then clamped to `[lo, hi]`) and normal, in one pass:
+/// the four variables of a pixel are the four lanes of one [`Vec4`], each lane computed exactly
+/// as [`adam_one`] would. `moments` holds per pixel the lanes' m and v.
+/// The pixels' n̂ and P for the next evaluation are written in the same pass.
+#[allow(clippy::too_many_arguments)]
+fn adam_pixels(
+    depth: &mut [f32],
+    normal: &mut [Vec3],
+    moments: &mut [[Vec4; 2]],
+    grad: &mut Gradient,
+    dirs: &[Vec3],
+    step: &StepRates,
+    [b1, b2, eps]: [f32; 3],
+    [lo, hi]: [f32; 2],
+) {
+    let lr = Vec4::new(step.lr_depth, step.lr_normal, step.lr_normal, step.lr_normal);
+    let (c1, c2) = (Vec4::splat(step.c1), Vec4::splat(step.c2));
+    let (b1, b2, eps) = (Vec4::splat(b1), Vec4::splat(b2), Vec4::splat(eps));
+    let (one_b1, one_b2) = (Vec4::ONE - b1, Vec4::ONE - b2);
+    let (grad_d, grad_n, nodes) = grad.step_view();
+    let work: Vec<_> = depth
+        .chunks_mut(ADAM_CHUNK)
+        .zip(normal.chunks_mut(ADAM_CHUNK))
+        .zip(moments.chunks_mut(ADAM_CHUNK))
+        .zip(nodes.chunks_mut(ADAM_CHUNK))
+        .enumerate()
+        .collect();
+    super::par::for_each_item(work, |(chunk, (((ds, ns), ms), nodes))| {
+        let base = chunk * ADAM_CHUNK;
+        let pixels = ds.iter_mut().zip(ns.iter_mut()).zip(ms.iter_mut()).zip(nodes.iter_mut());
+        for (k, (((d, nrm), [m, v]), node)) in pixels.enumerate() {
+            let (gd, gn) = (grad_d[base + k], grad_n[base + k]);
+            let g = Vec4::new(gd, gn.x, gn.y, gn.z);
+            *m = b1 * *m + one_b1 * g;
+            *v = b2 * *v + one_b2 * g * g;
+            let x = Vec4::new(*d, nrm.x, nrm.y, nrm.z) - lr * (*m / c1) / (lanes::sqrt(*v / c2) + eps);
+            *d = x.x.clamp(lo, hi);
+            *nrm = Vec3::new(x.y, x.z, x.w);
+            *node = Node::new(dirs[base + k], *d, *nrm);
         }
     });
 }
@@ -106,8 +155,8 @@ pub struct CpuVars {
     normal: Vec<Vec3>,
     scales: [f32; 6],
     grad: Gradient,
-    adam_d: Adam,
-    adam_n: Adam,
+    /// Per pixel: m and v of (depth, n.x, n.y, n.z).
+    moments: Vec<[Vec4; 2]>,
     adam_s: Adam,
 }
 
@@ -147,15 +196,9 @@ impl LevelKernels for CpuKernels<'_> {
         };
         depth.iter_mut().for_each(|d| *d = d.clamp(lo, hi));
         let n = level.len();
-        Ok(CpuVars {
-            depth,
-            normal,
-            scales,
-            grad: Gradient::zeros(n),
-            adam_d: Adam::new(n),
-            adam_n: Adam::new(3 * n),
-            adam_s: Adam::new(6),
-        })
+        let mut grad = Gradient::zeros(n);
+        grad.load(level, &depth, &normal);
+        Ok(CpuVars { depth, normal, scales, grad, moments: vec![[Vec4::ZERO; 2]; n], adam_s: Adam::new(6) })
     }
 
     async fn run(
@@ -171,20 +214,25 @@ impl LevelKernels for CpuKernels<'_> {
         let params = self.params;
         let (lo, hi) = (params.min_depth_m, params.max_depth_m);
         for it in first..=last {
-            let parts = loss_and_gradient(level, graph, &v.depth, &v.normal, &v.scales, params, &mut v.grad);
+            let parts = loss_and_gradient_loaded(level, graph, &v.depth, &v.normal, &v.scales, params, &mut v.grad);
             losses.push(parts);
             let step = plan.step(params, it);
             if !parts.total.is_finite() || !step.update {
                 break; // the driver reports the divergence; the last evaluation only records the loss
             }
             let (c1, c2) = (step.c1, step.c2);
-            adam_step(&mut v.depth, &v.grad.depth, &mut v.adam_d, step.lr_depth, params.adam, c1, c2);
-            let flat_n: &mut [f32] = bytemuck::cast_slice_mut(v.normal.as_mut_slice());
-            let flat_g: &[f32] = bytemuck::cast_slice(v.grad.normal.as_slice());
-            adam_step(flat_n, flat_g, &mut v.adam_n, step.lr_normal, params.adam, c1, c2);
-            let gs: Vec<f32> = v.grad.scale.iter().map(|&g| g as f32).collect();
+            adam_pixels(
+                &mut v.depth,
+                &mut v.normal,
+                &mut v.moments,
+                &mut v.grad,
+                &level.dirs,
+                &step,
+                params.adam,
+                [lo, hi],
+            );
+            let gs: [f32; 6] = v.grad.scale.map(|g| g as f32);
             adam_step(&mut v.scales, &gs, &mut v.adam_s, step.lr_scale, params.adam, c1, c2);
-            v.depth.iter_mut().for_each(|d| *d = d.clamp(lo, hi));
             v.scales.iter_mut().for_each(|s| *s = s.max(MIN_SCALE));
             let shift = (plan.gauge - log_geomean(&v.scales)).exp();
             v.scales.iter_mut().for_each(|s| *s *= shift);

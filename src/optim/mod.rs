@@ -27,6 +27,7 @@ pub mod confidence;
 pub mod cpu;
 pub mod graph;
 pub mod guard;
+mod lanes;
 pub mod linalg;
 pub mod loss;
 mod par;

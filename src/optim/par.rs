@@ -1,19 +1,6 @@
 //! Data parallelism: rayon natively, a plain loop in wasm (no threads there). Callers write one
 //! body; results are identical either way (each chunk is computed independently).
 
-/// Calls `f(chunk_index, chunk)` for consecutive chunks of `chunk_len` elements.
-pub fn for_each_chunk_mut<T: Send>(data: &mut [T], chunk_len: usize, f: impl Fn(usize, &mut [T]) + Sync + Send) {
-    #[cfg(not(target_arch = "wasm32"))]
-    {
-        use rayon::prelude::*;
-        data.par_chunks_mut(chunk_len.max(1)).enumerate().for_each(|(k, c)| f(k, c));
-    }
-    #[cfg(target_arch = "wasm32")]
-    {
-        data.chunks_mut(chunk_len.max(1)).enumerate().for_each(|(k, c)| f(k, c));
-    }
-}
-
 /// Maps `0..n` to a vector, in parallel natively.
 pub fn map_range<T: Send>(n: usize, f: impl Fn(usize) -> T + Sync + Send) -> Vec<T> {
     #[cfg(not(target_arch = "wasm32"))]
@@ -47,5 +34,18 @@ pub fn for_each_chunk_pair_mut<A: Send, B: Send>(
     #[cfg(target_arch = "wasm32")]
     {
         a.chunks_mut(c).zip(b.chunks_mut(cb)).enumerate().for_each(|(k, (x, y))| f(k, x, y));
+    }
+}
+
+/// Calls `f` on every item (each one a disjoint piece of work), in parallel natively.
+pub fn for_each_item<T: Send>(items: Vec<T>, f: impl Fn(T) + Sync + Send) {
+    #[cfg(not(target_arch = "wasm32"))]
+    {
+        use rayon::prelude::*;
+        items.into_par_iter().for_each(f);
+    }
+    #[cfg(target_arch = "wasm32")]
+    {
+        items.into_iter().for_each(f);
     }
 }
