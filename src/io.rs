@@ -39,8 +39,13 @@ pub enum IoError {
     DepthPngKind(String),
 }
 
-/// Decodes a PNG or JPEG panorama into colour in [0, 1] and checks the ERP size (W = 2H).
+/// Decodes a PNG or JPEG panorama into colour in [0, 1] and checks the ERP size (W = 2H). The
+/// size is checked from the header first, so a panorama too large (or a decompression bomb that
+/// claims to be one) is TOO_LARGE, and a non-2:1 one BAD_ASPECT, before anything is decoded.
 pub fn decode_panorama(bytes: &[u8]) -> Result<Image<[f32; 3]>, IoError> {
+    if let Ok((w, h)) = panorama_size(bytes) {
+        ErpGrid::new(w, h)?;
+    }
     let img = decode_any(bytes)?;
     let (w, h) = (img.width() as usize, img.height() as usize);
     ErpGrid::new(w, h)?;
@@ -271,5 +276,44 @@ mod tests {
         assert!(err.to_string().contains("twice as wide"), "{err}");
         let tiny = encode_png_rgb(&Image::filled(8, 4, [0.0; 3])).unwrap();
         assert!(decode_panorama(&tiny).unwrap_err().to_string().contains("smallest"));
+    }
+
+    /// A PNG whose header claims 40000×20000 (a decompression bomb, or a panorama beyond the
+    /// largest accepted) is TOO_LARGE from its header, before any decoding; one whose header
+    /// claims 3000×1000 is BAD_ASPECT the same way.
+    #[test]
+    fn oversized_and_non_erp_headers_are_refused_before_decoding() {
+        fn crc32(bytes: &[u8]) -> u32 {
+            let mut c = 0xffff_ffffu32;
+            for &b in bytes {
+                c ^= b as u32;
+                for _ in 0..8 {
+                    c = if c & 1 != 0 { 0xedb8_8320 ^ (c >> 1) } else { c >> 1 };
+                }
+            }
+            !c
+        }
+        fn png_claiming(w: u32, h: u32) -> Vec<u8> {
+            let mut out = vec![0x89, b'P', b'N', b'G', 0x0d, 0x0a, 0x1a, 0x0a];
+            let mut chunk = |kind: &[u8], data: &[u8]| {
+                out.extend_from_slice(&(data.len() as u32).to_be_bytes());
+                let mut body = kind.to_vec();
+                body.extend_from_slice(data);
+                out.extend_from_slice(&body);
+                out.extend_from_slice(&crc32(&body).to_be_bytes());
+            };
+            let mut ihdr = w.to_be_bytes().to_vec();
+            ihdr.extend_from_slice(&h.to_be_bytes());
+            ihdr.extend_from_slice(&[8, 2, 0, 0, 0]);
+            chunk(b"IHDR", &ihdr);
+            chunk(b"IDAT", &[0x78, 0x9c, 0x63, 0x00, 0x00, 0x00, 0x01, 0x00, 0x01]);
+            chunk(b"IEND", &[]);
+            out
+        }
+        assert_eq!(panorama_size(&png_claiming(40000, 20000)).unwrap(), (40000, 20000));
+        let err = decode_panorama(&png_claiming(40000, 20000)).unwrap_err();
+        assert_eq!(err.code(), crate::ErrorCode::TooLarge, "{err}");
+        let err = decode_panorama(&png_claiming(3000, 1000)).unwrap_err();
+        assert_eq!(err.code(), crate::ErrorCode::BadAspect, "{err}");
     }
 }

@@ -94,16 +94,8 @@ fn check_pixels(width: usize, height: usize, max_pixels: usize) -> Result<(), Js
 fn panorama_from_js(image: &JsValue, max_pixels: usize) -> Result<Image<[f32; 3]>, JsValue> {
     if let Some(bytes) = bytes_of(image) {
         // Read the size from the header first: a huge panorama is refused before it is decoded.
-        let reader = image::ImageReader::new(std::io::Cursor::new(&bytes))
-            .with_guessed_format()
-            .map_err(|e| coded(ErrorCode::BadImage, format!("cannot read the image: {e}")))?;
-        if reader.format().is_none() {
-            return Err(coded(ErrorCode::BadImage, "the image bytes are not a PNG or JPEG file"));
-        }
-        let (w, h) = reader.into_dimensions().map_err(|e| {
-            coded(ErrorCode::BadImage, format!("cannot decode the image: {e} (is the file a complete PNG or JPEG?)"))
-        })?;
-        check_pixels(w as usize, h as usize, max_pixels)?;
+        let (w, h) = crate::io::panorama_size(&bytes).map_err(lib_err)?;
+        check_pixels(w, h, max_pixels)?;
         return crate::io::decode_panorama(&bytes).map_err(lib_err);
     }
     let get = |k: &str| Reflect::get(image, &k.into()).ok().filter(|v| !v.is_undefined());
