@@ -237,12 +237,9 @@ fn fit_faces(raw: &FaceSet<f32>, kind: FaceKind) -> Result<Fitted, SolveError> {
             why: format!("only {} usable seam pixel pairs; the faces are too small or mostly invalid", pairs.len()),
         });
     }
-    let sigma: [f64; 6] = std::array::from_fn(|c| {
-        let ys: Vec<f64> = raw[c].pixels.iter().filter(|v| v.is_finite()).map(|&v| norm(v)).collect();
-        let mean = ys.iter().sum::<f64>() / ys.len().max(1) as f64;
-        (ys.iter().map(|y| (y - mean) * (y - mean)).sum::<f64>() / ys.len().max(1) as f64).sqrt()
-    });
-    let (a, b) = fit_affine(&pairs, &sigma);
+    let sigma = face_spreads(raw, &norm);
+    let gauge = Gauge { sigma, sigma_target: 6.0, zero_mean_offset: true, offset_ridge: 1e-9 };
+    let (a, b) = fit_affine(&pairs, &vec![1.0; pairs.len()], &gauge);
     let x_hat: Vec<f64> = (0..y.len()).map(|k| a[face[k]] * y[k] + b[face[k]]).collect();
     let global_shift = find_global_shift(&x_hat, &rho, &pairs, kind);
     Ok(Fitted { a, b, centre, spread, global_shift, pairs: pairs.len() })
@@ -282,12 +279,16 @@ pub fn metric_faces_affine(input: FaceSet<f32>) -> Result<(FaceSet<f32>, [[f32; 
     // The gauge weights each face by the spread of its depth: a constant face (a ceiling seen
     // head-on) must not take the scale, or every other face collapses to one constant depth,
     // which fits every seam exactly (the cube).
-    let sigma: [f64; 6] = std::array::from_fn(|c| {
-        let ys: Vec<f64> = input[c].pixels.iter().map(|&v| norm(v)).filter(|v| v.is_finite()).collect();
-        let mean = ys.iter().sum::<f64>() / ys.len().max(1) as f64;
-        (ys.iter().map(|y| (y - mean) * (y - mean)).sum::<f64>() / ys.len().max(1) as f64).sqrt()
-    });
-    let (a, b) = fit_metric_affine(&pairs, &sigma);
+    let sigma = face_spreads(&input, &norm);
+    let gauge = Gauge {
+        sigma,
+        sigma_target: sigma.iter().sum::<f64>().max(1e-12),
+        zero_mean_offset: false,
+        offset_ridge: OFFSET_RIDGE,
+    };
+    // Relative residuals: each pair divided by its mean y.
+    let pair_scale: Vec<f64> = pairs.iter().map(|p| 1.0 / (0.5 * (p.ya + p.yb)).max(1e-3)).collect();
+    let (a, b) = fit_affine(&pairs, &pair_scale, &gauge);
     let mut alpha = a;
     let mut beta: [f64; 6] = std::array::from_fn(|c| b[c] * centre);
     let mut log_ratio = 0.0;
@@ -348,63 +349,6 @@ fn line_extrapolated(mut pairs: Vec<Pair>, y: &[f64]) -> Vec<Pair> {
 /// weight): small enough that a determined offset moves by a fraction of a percent, large enough
 /// to settle the directions no seam determines.
 const OFFSET_RIDGE: f64 = 1e-2;
-
-/// Robust fit of a_a·ya + b_a = a_b·yb + b_b (y = z / median z) with Σ a_c·σ_c = Σ σ_c (σ_c the
-/// spread of face c's y) and a ridge on b; residuals are relative (divided by the pair's mean y).
-fn fit_metric_affine(pairs: &[Pair], sigma: &[f64; 6]) -> ([f64; 6], [f64; 6]) {
-    let sigma_sum: f64 = sigma.iter().sum::<f64>().max(1e-12);
-    let scale: Vec<f64> = pairs.iter().map(|p| 1.0 / (0.5 * (p.ya + p.yb)).max(1e-3).powi(2)).collect();
-    let solve = |weights: &[f64]| -> ([f64; 6], [f64; 6]) {
-        const N: usize = 13;
-        let mut m = vec![vec![0.0; N]; N];
-        let mut rhs = vec![0.0; N];
-        for ((p, &wgt), &s) in pairs.iter().zip(weights).zip(&scale) {
-            let mut g = [0.0f64; 12];
-            g[p.a] += p.ya;
-            g[6 + p.a] += 1.0;
-            g[p.b] -= p.yb;
-            g[6 + p.b] -= 1.0;
-            for r in 0..12 {
-                if g[r] == 0.0 {
-                    continue;
-                }
-                for c in 0..12 {
-                    m[r][c] += wgt * s * g[r] * g[c];
-                }
-            }
-        }
-        let total: f64 = weights.iter().zip(&scale).map(|(w, s)| w * s).sum::<f64>().max(1.0);
-        for c in 0..6 {
-            m[c][c] += total * 1e-9;
-            rhs[c] += total * 1e-9;
-            m[6 + c][6 + c] += total * OFFSET_RIDGE;
-            m[c][12] = sigma[c];
-            m[12][c] = sigma[c];
-        }
-        rhs[12] = sigma_sum;
-        let x = solve_dense(m, rhs);
-        (std::array::from_fn(|c| x[c]), std::array::from_fn(|c| x[6 + c]))
-    };
-    let mut weights = vec![1.0; pairs.len()];
-    let (mut a, mut b) = solve(&weights);
-    for _ in 0..30 {
-        let residual = |p: &Pair| (a[p.a] * p.ya + b[p.a] - a[p.b] * p.yb - b[p.b]) / (0.5 * (p.ya + p.yb)).max(1e-3);
-        let mut abs_res: Vec<f64> = pairs.iter().map(|p| residual(p).abs()).collect();
-        let mad = median_f64(&mut abs_res);
-        let c = (2.385 * 1.4826 * mad).max(1e-4);
-        for (wgt, p) in weights.iter_mut().zip(pairs) {
-            let e = residual(p) / c;
-            *wgt = 1.0 / (1.0 + e * e);
-        }
-        let (na, nb) = solve(&weights);
-        let change = na.iter().zip(&a).chain(nb.iter().zip(&b)).map(|(x, y)| (x - y).abs()).fold(0.0, f64::max);
-        (a, b) = (na, nb);
-        if change < 1e-9 {
-            break;
-        }
-    }
-    (a, b)
-}
 
 /// The normalised model output per ERP pixel, bilinear within its face (NaN where a neighbour
 /// is not finite), with the face and ρ = ‖K⁻¹p̃‖ = 1/(S·axis) of the exact direction: slopes of
@@ -516,62 +460,73 @@ fn seam_pairs(y: &[f64], face: &[usize], w: usize, h: usize) -> Vec<Pair> {
     out
 }
 
-/// Weighted least squares of a_a·ya + b_a − a_b·yb − b_b = 0 with Σ a_c·σ_c = 6 and Σ b_c = 0
-/// (Lagrange), σ_c the spread of face c's output: the mean spread of x over the faces is one. (A
-/// plain Σ a_c = 6 lets a constant face, a ceiling seen head-on, take the whole gauge while the
-/// others collapse to one constant, with no residual at all.)
-fn weighted_affine(pairs: &[Pair], weights: &[f64], sigma: &[f64; 6]) -> ([f64; 6], [f64; 6]) {
-    const N: usize = 14;
-    let mut m = vec![vec![0.0; N]; N];
-    let rhs_len = N;
-    let mut rhs = vec![0.0; rhs_len];
-    for (p, &wgt) in pairs.iter().zip(weights) {
+/// How the per-face affine fit is pinned down: Σ a_c·σ_c = `sigma_target` (σ_c the spread of
+/// face c's values: a constant face, a ceiling seen head-on, must not take the whole gauge while
+/// the others collapse to one constant with no residual at all), Σ b_c = 0 when
+/// `zero_mean_offset` (relative and disparity faces, whose global shift is found later), and a
+/// ridge of `offset_ridge` × the seam weight on each b_c (metric faces: toward no offset).
+struct Gauge {
+    sigma: [f64; 6],
+    sigma_target: f64,
+    zero_mean_offset: bool,
+    offset_ridge: f64,
+}
+
+/// Weighted least squares of k_i·(a_a·ya + b_a − a_b·yb − b_b) = 0 (k_i = `pair_scale`) under
+/// the gauge (Lagrange multipliers).
+fn weighted_affine(pairs: &[Pair], weights: &[f64], pair_scale: &[f64], gauge: &Gauge) -> ([f64; 6], [f64; 6]) {
+    let n = if gauge.zero_mean_offset { 14 } else { 13 };
+    let mut m = vec![vec![0.0; n]; n];
+    let mut rhs = vec![0.0; n];
+    for ((p, &wgt), &k) in pairs.iter().zip(weights).zip(pair_scale) {
         let mut g = [0.0f64; 12];
         g[p.a] += p.ya;
         g[6 + p.a] += 1.0;
         g[p.b] -= p.yb;
         g[6 + p.b] -= 1.0;
+        let w = wgt * k * k;
         for r in 0..12 {
             if g[r] == 0.0 {
                 continue;
             }
             for c in 0..12 {
-                m[r][c] += wgt * g[r] * g[c];
+                m[r][c] += w * g[r] * g[c];
             }
         }
     }
     // A face without seams keeps a = 1, b = 0 (a tiny pull toward them).
-    let total: f64 = weights.iter().sum::<f64>().max(1.0);
-    for r in 0..12 {
-        m[r][r] += total * 1e-9;
-    }
+    let total: f64 = weights.iter().zip(pair_scale).map(|(w, k)| w * k * k).sum::<f64>().max(1.0);
     for c in 0..6 {
+        m[c][c] += total * 1e-9;
         rhs[c] += total * 1e-9;
-        m[c][12] = sigma[c];
-        m[12][c] = sigma[c];
-        m[6 + c][13] = 1.0;
-        m[13][6 + c] = 1.0;
+        m[6 + c][6 + c] += total * gauge.offset_ridge;
+        m[c][12] = gauge.sigma[c];
+        m[12][c] = gauge.sigma[c];
+        if gauge.zero_mean_offset {
+            m[6 + c][13] = 1.0;
+            m[13][6 + c] = 1.0;
+        }
     }
-    rhs[12] = 6.0;
-    rhs[13] = 0.0;
+    rhs[12] = gauge.sigma_target;
     let x = solve_dense(m, rhs);
     (std::array::from_fn(|c| x[c]), std::array::from_fn(|c| x[6 + c]))
 }
 
-/// The per-face affine maps from the seam pairs (robust).
-fn fit_affine(pairs: &[Pair], sigma: &[f64; 6]) -> ([f64; 6], [f64; 6]) {
+/// The per-face affine maps from the seam pairs, robustly: Cauchy IRLS with the scale from the
+/// (scaled) residuals' MAD.
+fn fit_affine(pairs: &[Pair], pair_scale: &[f64], gauge: &Gauge) -> ([f64; 6], [f64; 6]) {
     let mut weights = vec![1.0; pairs.len()];
-    let (mut a, mut b) = weighted_affine(pairs, &weights, sigma);
+    let (mut a, mut b) = weighted_affine(pairs, &weights, pair_scale, gauge);
     for _ in 0..30 {
-        let residual = |p: &Pair| a[p.a] * p.ya + b[p.a] - a[p.b] * p.yb - b[p.b];
-        let mut abs_res: Vec<f64> = pairs.iter().map(|p| residual(p).abs()).collect();
+        let residual = |p: &Pair, k: f64| k * (a[p.a] * p.ya + b[p.a] - a[p.b] * p.yb - b[p.b]);
+        let mut abs_res: Vec<f64> = pairs.iter().zip(pair_scale).map(|(p, &k)| residual(p, k).abs()).collect();
         let mad = median_f64(&mut abs_res);
         let c = (2.385 * 1.4826 * mad).max(1e-4);
-        for (wgt, p) in weights.iter_mut().zip(pairs) {
-            let e = residual(p) / c;
+        for ((wgt, p), &k) in weights.iter_mut().zip(pairs).zip(pair_scale) {
+            let e = residual(p, k) / c;
             *wgt = 1.0 / (1.0 + e * e);
         }
-        let (na, nb) = weighted_affine(pairs, &weights, sigma);
+        let (na, nb) = weighted_affine(pairs, &weights, pair_scale, gauge);
         let change = na.iter().zip(&a).chain(nb.iter().zip(&b)).map(|(x, y)| (x - y).abs()).fold(0.0, f64::max);
         (a, b) = (na, nb);
         if change < 1e-9 {
@@ -579,6 +534,15 @@ fn fit_affine(pairs: &[Pair], sigma: &[f64; 6]) -> ([f64; 6], [f64; 6]) {
         }
     }
     (a, b)
+}
+
+/// Spread (standard deviation) of each face's normalised values (`norm`; non-finite skipped).
+fn face_spreads(faces: &FaceSet<f32>, norm: &dyn Fn(f32) -> f64) -> [f64; 6] {
+    std::array::from_fn(|c| {
+        let ys: Vec<f64> = faces[c].pixels.iter().map(|&v| norm(v)).filter(|v| v.is_finite()).collect();
+        let mean = ys.iter().sum::<f64>() / ys.len().max(1) as f64;
+        (ys.iter().map(|y| (y - mean) * (y - mean)).sum::<f64>() / ys.len().max(1) as f64).sqrt()
+    })
 }
 
 /// How much ln ρ creases at the seams for shift β: per seam pair, the kink κ of a least-squares
