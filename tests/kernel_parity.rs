@@ -174,7 +174,11 @@ proptest! {
             // Where the kinks could flip the sign of ∂L/∂λ_k, Adam's steps (± lr each) may differ.
             let flip = c.gradient.scale[k].abs() <= kinks[k] + tolerance("∂L/∂λ").0 as f64 * scale_s;
             let bound = if flip { 2.0 * STEPS as f32 * lr_scale } else { tolerance("λ").0 * c.stepped.scales[k] };
-            prop_assert!((c.stepped.scales[k] - g.stepped.scales[k]).abs() <= bound + 1e-7, "λ_{}: {:?} vs {:?}", k, c.stepped.scales, g.stepped.scales);
+            // Plus a few f32 ulps of λ: with λ fixed (faces without normals, lr_scale 0) only the
+            // gauge's renormalisation moves it, by an ulp or two that differ between the backends
+            // (seed 965: 1.0395048 vs 1.0395046).
+            let ulps = 8.0 * f32::EPSILON * c.stepped.scales[k].abs();
+            prop_assert!((c.stepped.scales[k] - g.stepped.scales[k]).abs() <= bound + ulps + 1e-7, "λ_{}: {:?} vs {:?}", k, c.stepped.scales, g.stepped.scales);
         }
         let tol = tolerance("loss, first iteration").0 as f64;
         prop_assert!((c.loss_at_start.total - g.loss_at_start.total).abs() <= tol * c.loss_at_start.total.abs());
