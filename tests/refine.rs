@@ -329,13 +329,15 @@ fn refine_cli_reports_bad_input() {
 /// Issue 12: faces without model normals (every model users run today). With the paper's
 /// weights and free λ, rpg360 fell well below seam alignment here; starting from the per-face
 /// affine correction, with plane-fit normals, the depth-only regime (`RefineParams::effective`)
-/// and the noise guard, it must be no worse than the paper's seam alignment, and better where
-/// the model is noisy or offsets each face.
+/// and the noise guard, it must beat the paper's seam alignment on Chamfer, F and IoU. Not yet
+/// on the `smooth` model at this small size (faces of 64 px, edges blurred over 7): Chamfer
+/// 0.0911 vs seam 0.0865 (0.0944 before the finest level's rate was raised); the bench
+/// `refine` has the figures at 512 and 1024.
 #[test]
-fn depth_only_rpg360_is_no_worse_than_seam_and_better_on_noisy_faces() {
+fn depth_only_rpg360_beats_seam_on_chamfer_f_and_iou() {
     let opts = EvalOptions::default();
     let params = RefineParams::default();
-    for (errors, must_beat) in [("default", false), ("noisy", true), ("offset", true)] {
+    for errors in ["default", "noisy", "offset", "correlated"] {
         let c = case(1, 256);
         let sim = simulate_model(
             &RoomScene::random(1).render_faces(CubeFace::new(64).unwrap()),
@@ -346,17 +348,9 @@ fn depth_only_rpg360_is_no_worse_than_seam_and_better_on_noisy_faces() {
         let seam = refine(&c.rgb, &preds, Method::Seam, &params, &mut |_| {}).unwrap();
         let rpg = refine(&c.rgb, &preds, Method::Rpg360, &params, &mut |_| {}).unwrap();
         let [ms, mr] = [&seam, &rpg].map(|r| evaluate_depth(&r.radial_depth_m, &c.gt, &opts).unwrap());
-        let slack = if must_beat { 0.0 } else { 0.01 };
-        assert!(
-            mr.chamfer <= ms.chamfer * (1.0 + slack),
-            "{errors}: Chamfer rpg360 {} vs seam {}",
-            mr.chamfer,
-            ms.chamfer
-        );
-        assert!(mr.f_score >= ms.f_score - 100.0 * slack, "{errors}: F rpg360 {} vs seam {}", mr.f_score, ms.f_score);
-        if must_beat {
-            assert!(mr.iou > ms.iou, "{errors}: IoU rpg360 {} vs seam {}", mr.iou, ms.iou);
-        }
+        assert!(mr.chamfer < ms.chamfer, "{errors}: Chamfer rpg360 {} vs seam {}", mr.chamfer, ms.chamfer);
+        assert!(mr.f_score > ms.f_score, "{errors}: F rpg360 {} vs seam {}", mr.f_score, ms.f_score);
+        assert!(mr.iou > ms.iou, "{errors}: IoU rpg360 {} vs seam {}", mr.iou, ms.iou);
         // rpg360 starts from the per-face affine correction (seam has none: the paper's scales);
         // λ stays at its seam alignment without model normals.
         let ab = rpg.face_affine.expect("depth-only rpg360 fits the per-face affine");
@@ -374,6 +368,8 @@ fn depth_only_rpg360_is_no_worse_than_seam_and_better_on_noisy_faces() {
     assert_eq!(p.effective(true), p);
     let d = p.effective(false);
     assert_eq!((d.scale_lr, d.w_planar), (0.0, p.w_planar * rpg360::optim::DEPTH_ONLY_PLANAR_FACTOR));
+    assert_eq!(d.learning_rates[2], p.learning_rates[2] * rpg360::optim::DEPTH_ONLY_FINEST_LR_FACTOR);
+    assert_eq!(d.learning_rates[..2], p.learning_rates[..2]);
 }
 
 /// Relative and disparity faces (a random affine per face on top of the default model errors)

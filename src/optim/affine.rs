@@ -347,8 +347,11 @@ fn line_extrapolated(mut pairs: Vec<Pair>, y: &[f64]) -> Vec<Pair> {
 
 /// Relative weight of the ridge on the metric offsets b_c (per face, against the total seam
 /// weight): small enough that a determined offset moves by a fraction of a percent, large enough
-/// to settle the directions no seam determines.
-const OFFSET_RIDGE: f64 = 1e-2;
+/// to settle the directions no seam determines. 2 % (issue 12, `cargo bench --bench refine`, with
+/// the depth-only solver of `RefineParams::effective`): at 1 % the fit followed correlated seam
+/// errors (its start below the paper's seam alignment on the `correlated` and `smooth` models,
+/// Chamfer 0.0963 vs 0.0947 at 512); at 3 % the `offset` model lost 0.6 F, at 10 % 2.5 F.
+const OFFSET_RIDGE: f64 = 2e-2;
 
 /// The normalised model output per ERP pixel, bilinear within its face (NaN where a neighbour
 /// is not finite), with the face and ρ = ‖K⁻¹p̃‖ = 1/(S·axis) of the exact direction: slopes of

@@ -246,16 +246,29 @@ impl RefineParams {
     }
 
     /// The parameters the solver runs with. Faces with model normals: these. Faces without
-    /// (every model users can run today): λ stays at the seam alignment and L_p's weight is
-    /// multiplied by [`DEPTH_ONLY_PLANAR_FACTOR`] (issue 12, measured with `cargo bench --bench
-    /// refine`: with the paper's weights and free λ, depth-only rpg360 fell from seam's F 95.8 to
-    /// 73.6; planarity without independent normals flattens toward the depth's own noise and lets
-    /// λ drift up to 8 %).
+    /// (every model users can run today), issue 12, measured with `cargo bench --bench refine`:
+    /// - λ stays at the seam alignment and L_p's weight is multiplied by
+    ///   [`DEPTH_ONLY_PLANAR_FACTOR`]: with the paper's weights and free λ, depth-only rpg360 fell
+    ///   from seam's F 95.8 to 73.6 (planarity without independent normals flattens toward the
+    ///   depth's own noise and lets λ drift up to 8 %).
+    /// - The finest level's learning rate is multiplied by [`DEPTH_ONLY_FINEST_LR_FACTOR`]: at the
+    ///   paper's 0.005 (0.5 mm steps) the finest level cannot move, so the output was the coarser
+    ///   levels' solution upsampled, with the detail of clean faces smoothed away (on faces with
+    ///   soft edges and 1 % noise rpg360 ended below its own start: F 92.95 → 92.37 at 512). A
+    ///   factor that fell with the measured pixel noise (denoising left to the coarse levels on
+    ///   noisy faces) lost 0.2 F on the default model and Chamfer on the correlated one: not kept.
     pub fn effective(&self, model_normals: bool) -> RefineParams {
         if model_normals {
             return self.clone();
         }
-        RefineParams { w_planar: self.w_planar * DEPTH_ONLY_PLANAR_FACTOR, scale_lr: 0.0, ..self.clone() }
+        let mut learning_rates = self.learning_rates;
+        learning_rates[2] *= DEPTH_ONLY_FINEST_LR_FACTOR;
+        RefineParams {
+            w_planar: self.w_planar * DEPTH_ONLY_PLANAR_FACTOR,
+            scale_lr: 0.0,
+            learning_rates,
+            ..self.clone()
+        }
     }
 
     /// The learning rate at `iteration` of a level with base rate `lr` and `total` iterations.
@@ -277,6 +290,10 @@ impl RefineParams {
 
 /// L_p's weight relative to the paper's for faces without model normals ([`RefineParams::effective`]).
 pub const DEPTH_ONLY_PLANAR_FACTOR: f32 = 0.02;
+
+/// The finest level's learning rate relative to the paper's for faces without model normals
+/// ([`RefineParams::effective`]): 0.005 → 0.5, the coarsest level's rate.
+pub const DEPTH_ONLY_FINEST_LR_FACTOR: f32 = 100.0;
 
 /// What a perspective model gave for the six faces.
 #[derive(Clone, Debug)]
