@@ -145,6 +145,26 @@ export class WebGL2Viewer extends ViewerBase {
   }
 }
 
+/** How long WebGPU may take to start and draw its first frame before WebGL2 draws instead. */
+export const WEBGPU_FIRST_FRAME_MS = 10_000;
+
+/**
+ * `starting` (a WebGPU viewer being created), or an Error after `ms`. Some WebGPU stacks (headless
+ * SwiftShader on an idle machine) never settle the first frame of a canvas they cannot present;
+ * the view must not wait on them forever. A viewer that arrives late is given back (its device
+ * destroyed).
+ */
+function firstFrameWithin(starting, ms) {
+  let timer;
+  const late = new Promise((_, reject) => {
+    timer = setTimeout(() => {
+      starting.then((v) => v?.device?.destroy(), () => {});
+      reject(new Error(`it did not draw its first frame within ${ms / 1000} s`));
+    }, ms);
+  });
+  return Promise.race([starting, late]).finally(() => clearTimeout(timer));
+}
+
 /**
  * The best renderer here: WebGPU where an adapter and device exist (unless `prefer` is
  * 'webgl2'), WebGL2 otherwise. When WebGPU starts but cannot draw into the canvas, the canvas is
@@ -155,7 +175,7 @@ export async function createViewer(canvas, prefer = 'auto') {
   if (prefer !== 'webgl2' && navigator.gpu) {
     try {
       const { WebGPUViewer } = await import('./viewer-webgpu.js');
-      const v = await WebGPUViewer.create(canvas);
+      const v = await firstFrameWithin(WebGPUViewer.create(canvas), WEBGPU_FIRST_FRAME_MS);
       if (v) { v.why = 'WebGPU adapter available'; return v; }
       why = 'navigator.gpu gave no adapter';
     } catch (e) {
