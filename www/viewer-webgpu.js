@@ -49,15 +49,40 @@ struct VOut { @builtin(position) pos: vec4f, @location(0) colour: vec3f };
 `;
 const UNIFORM_BYTES = 112; // struct U above (a multiple of 16)
 
+/**
+ * A name for the adapter when it is a software rasteriser (SwiftShader, llvmpipe/lavapipe, WARP,
+ * or what the browser marks as a fallback adapter), else null. Headless Chromium's SwiftShader
+ * draws the 512k-point cloud at 9–16 s per frame, against 120–190 ms for WebGL2 on the same
+ * machine (tests/e2e), so the visible view does not use such an adapter.
+ */
+export function softwareAdapter(adapter) {
+  const info = adapter.info ?? {};
+  const text = [info.vendor, info.architecture, info.device, info.description].filter(Boolean).join(' ');
+  const named = /swiftshader|llvmpipe|lavapipe|softpipe|software|microsoft basic render|warp/i.exec(text);
+  if (named) return named[0];
+  if (info.isFallbackAdapter || adapter.isFallbackAdapter) return 'a fallback adapter';
+  return null;
+}
+
+/** The only WebGPU adapter is a software rasteriser: WebGL2 draws faster. */
+export class SoftwareAdapterError extends Error {
+  constructor(name) {
+    super(`the only WebGPU adapter is a software rasteriser (${name}), slower than WebGL2 here`);
+    this.name = 'SoftwareAdapterError';
+  }
+}
+
 export class WebGPUViewer extends ViewerBase {
   /**
    * A viewer, or null when there is no adapter. Throws when the device or the canvas fails (the
    * first frame is drawn and waited for, so a canvas that cannot present is found here).
    * `offscreen: [w, h]` draws into a texture of that size instead of the canvas (benchmarks).
    */
-  static async create(canvas, { offscreen = null } = {}) {
+  static async create(canvas, { offscreen = null, allowSoftware = false } = {}) {
     const adapter = await navigator.gpu.requestAdapter({ powerPreference: 'high-performance' });
     if (!adapter) return null;
+    const software = softwareAdapter(adapter);
+    if (software && !allowSoftware) throw new SoftwareAdapterError(software);
     const device = await adapter.requestDevice();
     // A shader or pipeline the device refuses is only a console warning in WebGPU: catch it.
     device.pushErrorScope('validation');

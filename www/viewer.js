@@ -166,8 +166,8 @@ function firstFrameWithin(starting, ms) {
 }
 
 /**
- * The best renderer here: WebGPU where an adapter and device exist (unless `prefer` is
- * 'webgl2'), WebGL2 otherwise. When WebGPU starts but cannot draw into the canvas, the canvas is
+ * The best renderer here: WebGPU where a hardware adapter and device exist (unless `prefer` is
+ * 'webgl2'; 'webgpu' also takes a software adapter), WebGL2 otherwise. When WebGPU starts but cannot draw into the canvas, the canvas is
  * replaced by a fresh one for WebGL2 (the viewer's .canvas is the one in use).
  */
 export async function createViewer(canvas, prefer = 'auto') {
@@ -175,15 +175,21 @@ export async function createViewer(canvas, prefer = 'auto') {
   if (prefer !== 'webgl2' && navigator.gpu) {
     try {
       const { WebGPUViewer } = await import('./viewer-webgpu.js');
-      const v = await firstFrameWithin(WebGPUViewer.create(canvas), WEBGPU_FIRST_FRAME_MS);
+      // ?renderer=webgpu draws with WebGPU even on a software adapter.
+      const starting = WebGPUViewer.create(canvas, { allowSoftware: prefer === 'webgpu' });
+      const v = await firstFrameWithin(starting, WEBGPU_FIRST_FRAME_MS);
       if (v) { v.why = 'WebGPU adapter available'; return v; }
       why = 'navigator.gpu gave no adapter';
     } catch (e) {
-      why = `WebGPU could not draw here (${e.message})`;
-      // The canvas may hold a WebGPU context now: WebGL2 needs a fresh one.
-      const fresh = canvas.cloneNode(false);
-      canvas.replaceWith(fresh);
-      canvas = fresh;
+      if (e.name === 'SoftwareAdapterError') {
+        why = e.message; // no WebGPU context was taken: the canvas stays
+      } else {
+        why = `WebGPU could not draw here (${e.message})`;
+        // The canvas may hold a WebGPU context now: WebGL2 needs a fresh one.
+        const fresh = canvas.cloneNode(false);
+        canvas.replaceWith(fresh);
+        canvas = fresh;
+      }
     }
   }
   const v = new WebGL2Viewer(canvas);
@@ -199,7 +205,7 @@ export async function createViewer(canvas, prefer = 'auto') {
 export async function benchmarkWebGPUOffscreen(width, height, depth, rgba, typicalDepth, frames = 30, size = [1200, 600]) {
   if (!navigator.gpu) return null;
   const { WebGPUViewer } = await import('./viewer-webgpu.js');
-  const v = await WebGPUViewer.create(document.createElement('canvas'), { offscreen: size });
+  const v = await WebGPUViewer.create(document.createElement('canvas'), { offscreen: size, allowSoftware: true });
   if (!v) return null;
   v.setData(width, height, depth, rgba, typicalDepth);
   const r = await v.benchmark(frames);

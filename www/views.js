@@ -107,7 +107,8 @@ export function setupViews(store, status) {
     if (cloud.error) { status.show(cloud.error, 'VIEWER'); return; }
     if (cloud.viewer) { cloud.viewer.requestRender(); return; }
     if (cloud.starting) return;
-    // WebGPU where available (?renderer=webgl2 forces WebGL2), WebGL2 otherwise.
+    // WebGPU on a hardware adapter, WebGL2 otherwise (?renderer=webgl2 forces WebGL2,
+    // ?renderer=webgpu takes WebGPU even on a software adapter).
     const prefer = new URLSearchParams(location.search).get('renderer') ?? 'auto';
     cloud.starting = createViewer(el.view3d, prefer).then((v) => {
       cloud.viewer = v;

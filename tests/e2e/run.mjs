@@ -356,6 +356,15 @@ async function runMode(mode) {
     const why = await page.evaluate(() => window.rpg360Viewer.why);
     log(`       point cloud (${bench.renderer}: ${why}): ${bench.points} points, ${bench.msPerFrame.toFixed(1)} ms per frame at ${bench.canvas.join('×')} (20 frames, turning)`);
     if (mode === 'cpu') check(bench.renderer === 'webgl2', 'without WebGPU the point cloud uses WebGL2');
+    const softwareGpu = await page.evaluate(async () => {
+      const a = navigator.gpu && (await navigator.gpu.requestAdapter());
+      if (!a) return null;
+      const { softwareAdapter } = await import('./viewer-webgpu.js');
+      return softwareAdapter(a);
+    });
+    if (mode === 'webgpu' && softwareGpu) {
+      check(bench.renderer === 'webgl2' && /software rasteriser/.test(why), `a software WebGPU adapter (${softwareGpu}): the visible cloud uses WebGL2 and says why`, why);
+    }
     if (mode === 'webgpu' && hasGpu) {
       // Headless SwiftShader cannot present WebGPU to a canvas, so the visible view may be WebGL2;
       // the WebGPU renderer is still drawn and timed offscreen.
