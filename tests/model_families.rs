@@ -166,3 +166,24 @@ fn every_family_runs_end_to_end_through_rpg360_run_on_a_real_panorama() {
         }
     }
 }
+
+/// A graph baked at one size (the Metric3D-like fixture's reshapes, 56×84) run at another is a
+/// BAD_MODEL that says so, names the node whose shapes failed and keeps tract's symbolic shape
+/// dump (kilobytes) out of the message.
+#[test]
+fn a_graph_baked_at_another_size_is_a_bad_model_naming_the_size_and_node() {
+    let f = &FIXTURES[2];
+    let spec = ModelSpec { fixed_size: Some([616, 1064]), ..spec(f) };
+    let e = DepthModel::load(f.onnx, spec, "x".into(), 128).unwrap_err();
+    assert_eq!(e.code().as_str(), "BAD_MODEL");
+    let ModelError::InputShape { h, w, node, op, .. } = &e else { panic!("not InputShape: {e}") };
+    assert_eq!((*h, *w), (616, 1064));
+    assert!(!node.is_empty() && op.chars().all(|c| c.is_alphanumeric() || c == '_'), "{node} / {op}");
+    let message = e.to_string();
+    println!("{message}");
+    assert!(
+        message.contains("616×1064") && message.contains(node.as_str()) && message.contains("fixed size"),
+        "{message}"
+    );
+    assert!(message.chars().count() < 700, "{} characters: {message}", message.chars().count());
+}

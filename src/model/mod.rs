@@ -42,6 +42,10 @@ pub enum ModelError {
     /// tract could not load or run it.
     #[error("model '{model}': {stage} failed: {detail}")]
     Tract { model: String, stage: &'static str, detail: String },
+    /// The graph's shapes do not work out at the input size it was given: typically a model
+    /// exported at one fixed size (its reshapes baked for it) run at another.
+    #[error("model '{model}' cannot run at the input size {h}×{w}: its node '{node}' ({op}) cannot take the shapes that size gives; a model exported at a fixed size needs exactly that size (facts.inputSize, --input-size, or the page's fixed input). tract: {detail}")]
+    InputShape { model: String, h: usize, w: usize, node: String, op: String, detail: String },
     /// The output is not a depth map.
     #[error("model '{model}' gave an output of shape {shape:?}, which is not a depth map (expected 1×1×H×W, 1×H×W or H×W); is it a depth model?")]
     BadOutput { model: String, shape: Vec<usize> },
@@ -291,7 +295,50 @@ pub struct FaceDepth {
 
 #[cfg(feature = "onnx")]
 fn tract_err<'a>(model: &'a str, stage: &'static str) -> impl Fn(TractError) -> ModelError + 'a {
-    move |e| ModelError::Tract { model: model.to_string(), stage, detail: format!("{e:#}").chars().take(400).collect() }
+    move |e| ModelError::Tract { model: model.to_string(), stage, detail: short_detail(&format!("{e:#}"), 400) }
+}
+
+/// tract's failure to optimise a graph at `[h, w]`: [`ModelError::InputShape`] when its analysis
+/// names the node whose shapes failed ("Failed analyse for node #583 \"/neck/Reshape\" Reshape"),
+/// else the generic [`ModelError::Tract`]. tract's own detail (a symbolic shape dump that can run to
+/// kilobytes) is cut to its first 160 characters.
+#[cfg(feature = "onnx")]
+fn shape_error(model: &str, [h, w]: [usize; 2], e: TractError) -> ModelError {
+    let full = format!("{e:#}");
+    match failed_node(&full) {
+        Some((node, op)) => {
+            ModelError::InputShape { model: model.to_string(), h, w, node, op, detail: short_detail(&full, 160) }
+        }
+        None => ModelError::Tract {
+            model: model.to_string(),
+            stage: "optimising the graph (unsupported operator or shape?)",
+            detail: short_detail(&full, 400),
+        },
+    }
+}
+
+/// The node name and operator of tract's "Failed analyse for node #N \"NAME\" OP" (or "Failed
+/// analysing node …"), if the message has one.
+#[cfg(feature = "onnx")]
+fn failed_node(message: &str) -> Option<(String, String)> {
+    let at = message.find("Failed analys")?;
+    let rest = &message[at..];
+    let open = rest.find('"')?;
+    let close = open + 1 + rest[open + 1..].find('"')?;
+    let node = rest[open + 1..close].to_string();
+    let op: String = rest[close + 1..].trim_start().chars().take_while(|c| c.is_alphanumeric() || *c == '_').collect();
+    (!node.is_empty()).then_some((node, if op.is_empty() { "?".into() } else { op }))
+}
+
+/// At most `max` characters of `s`, with "…" when cut.
+#[cfg(feature = "onnx")]
+fn short_detail(s: &str, max: usize) -> String {
+    if s.chars().count() <= max {
+        return s.to_string();
+    }
+    let mut out: String = s.chars().take(max).collect();
+    out.push('…');
+    out
 }
 
 #[cfg(feature = "onnx")]
@@ -337,7 +384,7 @@ impl DepthModel {
         }
         let plan = model
             .into_optimized()
-            .map_err(tract_err(&name, "optimising the graph (unsupported operator or shape?)"))?
+            .map_err(|e| shape_error(&name, [h, w], e))?
             .into_runnable()
             .map_err(tract_err(&name, "preparing the graph"))?;
         Ok(Self { spec, plan, input_hw: [h, w], sha256 })
