@@ -26,6 +26,7 @@ export function setupInputs(store, status) {
   const el = {
     drop: $('drop'), pano: $('pano-input'), sample: $('sample'), panoName: $('pano-name'),
     model: $('model-input'), modelName: $('model-name'), method: $('method'), backend: $('backend'), workingWidth: $('working-width'), iterations: $('iterations'),
+    depthRange: $('depth-range'),
   };
 
   function setPanorama(name, bytes) {
@@ -110,6 +111,11 @@ export function setupInputs(store, status) {
       const options = { method: el.method.value, backend: el.backend.value, workingWidth: Number(el.workingWidth.value) };
       const iterations = numbers(el.iterations.value, 3, 'Iterations per level (coarse, middle, full size; e.g. 300,150,30)', (x) => Number.isInteger(x) && x >= 1);
       if (iterations) options.params = { iterations };
+      const range = numbers(el.depthRange.value, 2, 'Valid depth (min,max in metres; e.g. 0.01,10)', (x) => Number.isFinite(x) && x > 0);
+      if (range) {
+        if (!(range[0] < range[1])) throw codedError(`Valid depth: the minimum ${range[0]} m must be below the maximum ${range[1]} m`, 'BAD_OPTION');
+        options.params = { ...options.params, minDepthM: range[0], maxDepthM: range[1] };
+      }
       const facts = useFile ? factsFromForm() : undefined;
       if (facts) options.facts = facts;
       return { model: useFile ? { name: store.modelFile.name, bytes: store.modelFile.bytes } : { bundled: true }, options };

@@ -275,9 +275,35 @@ async function runMode(mode) {
     await page.setInputFiles('#pano-input', file('pano512.png', 'image/png', pano512));
     const famRun = await waitResult(page, before);
     check(famRun.width === 512 && Number.isFinite(famRun.median) && famRun.min > 0, 'the Depth Anything V2 fixture runs end to end in the page', JSON.stringify({ w: famRun.width, min: famRun.min, median: famRun.median }));
+    // MiDaS v2.1 Small: recognised by its tensor names too, no facts, runs end to end
+    const midas = fs.readFileSync(new URL('../assets/models/midas-v21-small-tiny.onnx', import.meta.url));
+    described = await modelInfo('midas.onnx', midas, 'midas-v21-small');
+    check(/disparity/.test(described) && /No normals/.test(described) && /Estimated model time/.test(described), 'a MiDaS v2.1 Small export is recognised: disparity, no normals, an estimated time', described);
+    before = await marker(page);
+    await page.setInputFiles('#pano-input', file('pano512.png', 'image/png', pano512));
+    const midasRun = await waitResult(page, before);
+    check(midasRun.width === 512 && Number.isFinite(midasRun.median) && midasRun.min > 0 && midasRun.validPixels > 0.5 * 512 * 256,
+      'the MiDaS v2.1 Small fixture runs end to end in the page', JSON.stringify({ w: midasRun.width, min: midasRun.min, median: midasRun.median, valid: midasRun.validPixels }));
     const m3d = fs.readFileSync(new URL('../assets/models/metric3d-like-tiny.onnx', import.meta.url));
     described = await modelInfo('m3d.onnx', m3d, 'metric3d-v2');
     check(/metric depth/.test(described) && /also gives surface normals/.test(described) && /fixed 616×1064/.test(described), 'a Metric3D-like export: metric depth with normals, fixed input', described);
+    // Its reduced graph is baked at 56×84 (the facts form's fixed input), and random weights give
+    // millimetres (the valid depth range widened). A reversed range is refused first.
+    // A known model keeps the facts form closed; a user overriding a fact opens it.
+    const factsWasOpen = await page.evaluate(() => document.getElementById('facts').open);
+    if (!factsWasOpen) await page.click('#facts summary');
+    await page.fill('#f-size', '56x84');
+    await page.fill('#depth-range', '5,1');
+    await badInput(page, 'a valid depth range with min above max', { pano: file('pano512.png', 'image/png', pano512), code: 'BAD_OPTION' });
+    await page.fill('#depth-range', '1e-6,1e5');
+    before = await marker(page);
+    await page.setInputFiles('#pano-input', file('pano512.png', 'image/png', pano512));
+    const m3dRun = await waitResult(page, before);
+    check(m3dRun.width === 512 && Number.isFinite(m3dRun.median) && m3dRun.min > 0 && m3dRun.validPixels > 0.5 * 512 * 256,
+      'the Metric3D-like fixture (depth + normals) runs end to end in the page', JSON.stringify({ w: m3dRun.width, min: m3dRun.min, median: m3dRun.median, valid: m3dRun.validPixels }));
+    await page.fill('#f-size', '');
+    await page.fill('#depth-range', '');
+    if (!factsWasOpen) await page.click('#facts summary');
     described = await modelInfo('junk.onnx', new Uint8Array(4096).fill(7), null);
     check(/not a valid ONNX model/.test(described), 'a file that is not ONNX is said to be unusable before any run', described);
     described = await modelInfo('fastdepth.onnx', modelBytes, 'fastdepth');
