@@ -24,11 +24,25 @@ before=$(stat -c %s "$wasm")
 if [ "$wasm_opt" != none ]; then
   # The features rustc 1.95 targets by default for wasm32-unknown-unknown (LLVM's generic CPU);
   # wasm-opt must accept them all, and adds none.
-  "$BINARYEN_BIN/wasm-opt" "$wasm_opt" --strip-debug --strip-producers \
-    --enable-bulk-memory --enable-bulk-memory-opt --enable-call-indirect-overlong --enable-multivalue \
-    --enable-mutable-globals --enable-nontrapping-float-to-int --enable-reference-types --enable-sign-ext --enable-simd \
-    "$wasm" -o "$wasm.opt"
-  mv "$wasm.opt" "$wasm"
+  opt_flags=("$wasm_opt" --strip-debug --strip-producers
+    --enable-bulk-memory --enable-bulk-memory-opt --enable-call-indirect-overlong --enable-multivalue
+    --enable-mutable-globals --enable-nontrapping-float-to-int --enable-reference-types --enable-sign-ext --enable-simd)
+  # wasm-opt is deterministic and takes minutes (-Oz ~4 min on 2 cores): its output is kept in the
+  # target directory, keyed by the input's sha256, the flags and wasm-opt's version, so a rebuild
+  # whose cargo output did not change (a warm CI run) reuses it. A changed input misses the cache.
+  cache_dir=${CARGO_TARGET_DIR:-target}/wasm-opt-cache
+  key=$( (sha256sum <"$wasm"; echo "${opt_flags[*]}"; "$BINARYEN_BIN/wasm-opt" --version) | sha256sum | cut -c1-32)
+  if [ -f "$cache_dir/$key.wasm" ]; then
+    log "wasm-opt: same input as a previous build, reusing $cache_dir/$key.wasm"
+    cp "$cache_dir/$key.wasm" "$wasm"
+  else
+    "$BINARYEN_BIN/wasm-opt" "${opt_flags[@]}" "$wasm" -o "$wasm.opt"
+    mkdir -p "$cache_dir"
+    cp "$wasm.opt" "$cache_dir/$key.wasm.part" && mv "$cache_dir/$key.wasm.part" "$cache_dir/$key.wasm"
+    mv "$wasm.opt" "$wasm"
+    # Keep the four newest entries (7 MB each).
+    find "$cache_dir" -name '*.wasm' -printf '%T@ %p\n' | sort -rn | tail -n +5 | cut -d' ' -f2- | xargs -r rm -f
+  fi
 fi
 t2=$(date +%s)
 log "cargo + wasm-bindgen ($profile) $((t1 - t0)) s, wasm-opt $wasm_opt $((t2 - t1)) s: $before B → $(stat -c %s "$wasm") B"
