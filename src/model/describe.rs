@@ -88,11 +88,15 @@ pub fn estimate_for(entry: &ModelEntry, input: [usize; 2]) -> Option<InferenceEs
     let b = entry.bench.as_ref()?;
     let ratio = (input[0] * input[1]) as f64 / (b.input[0] * b.input[1]).max(1) as f64;
     let native = 6.0 * b.ms_per_face * ratio / 1000.0;
+    let (wasm_seconds, wasm_basis) = match b.wasm_ms_per_face {
+        Some(ms) => (6.0 * ms * ratio / 1000.0, format!("wasm {ms:.0} ms per face measured")),
+        None => (native * WASM_OVER_NATIVE, format!("wasm ×{WASM_OVER_NATIVE} as FastDepth measures")),
+    };
     Some(InferenceEstimate {
         native_seconds: native,
-        wasm_seconds: native * WASM_OVER_NATIVE,
+        wasm_seconds,
         basis: format!(
-            "{:.0} ms per {}×{} face measured ({}), scaled to {}×{}; wasm ×{WASM_OVER_NATIVE} as FastDepth measures",
+            "{:.0} ms per {}×{} face measured ({}), scaled to {}×{}; {wasm_basis}",
             b.ms_per_face, b.input[0], b.input[1], b.measured, input[0], input[1]
         ),
     })
@@ -184,12 +188,13 @@ mod tests {
         assert!(!d.normals && !d.verified && d.missing_facts.is_empty());
         assert_eq!(d.input_size, Some([378, 378]), "the multiple of 14 nearest 384");
         let e = d.estimate.expect("the manifest has a figure");
-        // 10 053 ms at 518², scaled to 378², six faces.
-        let want = 6.0 * 10.053 * (378.0 * 378.0) / (518.0 * 518.0);
-        assert!(
-            (e.native_seconds - want).abs() < 1e-6
-                && (e.wasm_seconds / e.native_seconds - WASM_OVER_NATIVE).abs() < 1e-9
-        );
+        // The manifest's ms per 518² face, scaled to 378², six faces; wasm from its own figure.
+        let b = m.by_id("depth-anything-v2-small").unwrap().bench.clone().unwrap();
+        assert_eq!(b.input, [518, 518]);
+        let scale = 6.0 * (378.0 * 378.0) / (518.0 * 518.0) / 1000.0;
+        let wasm_ms = b.wasm_ms_per_face.expect("measured in wasm (benches/wasm_models.mjs)");
+        assert!((e.native_seconds - b.ms_per_face * scale).abs() < 1e-6, "{e:?}");
+        assert!((e.wasm_seconds - wasm_ms * scale).abs() < 1e-6 && e.basis.contains("wasm"), "{e:?}");
 
         let d = describe_model(&fixture("metric3d-like-tiny.onnx"), &m, &none, 256).unwrap();
         assert_eq!(

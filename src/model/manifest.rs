@@ -182,6 +182,12 @@ pub struct BenchFigure {
     pub input: [usize; 2],
     /// How and where: runtime, threads, machine.
     pub measured: String,
+    /// Milliseconds per face at `input` in wasm, one thread, where measured: headless Chromium
+    /// (`benches/wasm_models.mjs`), or Node where only that was measured; without it the wasm
+    /// estimate is the native figure ×
+    /// [`super::describe::WASM_OVER_NATIVE`].
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub wasm_ms_per_face: Option<f64>,
 }
 
 impl Manifest {

@@ -140,6 +140,15 @@ pub struct ModelFacts {
     pub meaning: Option<OutputMeaning>,
 }
 
+/// Native builds with the `tract-threads` feature: tract runs its matrix products on a pool of
+/// `threads` threads from now on (1: single-threaded, the default build's behaviour). Affects
+/// models loaded after the call.
+#[cfg(all(feature = "tract-threads", not(target_arch = "wasm32")))]
+pub fn set_inference_threads(threads: usize) {
+    use tract_linalg::multithread::{set_default_executor, Executor};
+    set_default_executor(if threads <= 1 { Executor::SingleThread } else { Executor::multithread(threads) });
+}
+
 /// sha256 of bytes, lowercase hex.
 pub fn sha256_hex(bytes: &[u8]) -> String {
     Sha256::digest(bytes).iter().map(|b| format!("{b:02x}")).collect()
