@@ -44,8 +44,11 @@ pub enum ModelError {
     Tract { model: String, stage: &'static str, detail: String },
     /// The graph's shapes do not work out at the input size it was given: typically a model
     /// exported at one fixed size (its reshapes baked for it) run at another.
+    ///
+    /// `op` and `detail` are boxed strings to keep [`crate::Error`] small (clippy's
+    /// `result_large_err`: every fallible function returns it).
     #[error("model '{model}' cannot run at the input size {h}×{w}: its node '{node}' ({op}) cannot take the shapes that size gives; a model exported at a fixed size needs exactly that size (facts.inputSize, --input-size, or the page's fixed input). tract: {detail}")]
-    InputShape { model: String, h: usize, w: usize, node: String, op: String, detail: String },
+    InputShape { model: String, h: u32, w: u32, node: String, op: Box<str>, detail: Box<str> },
     /// The output is not a depth map.
     #[error("model '{model}' gave an output of shape {shape:?}, which is not a depth map (expected 1×1×H×W, 1×H×W or H×W); is it a depth model?")]
     BadOutput { model: String, shape: Vec<usize> },
@@ -315,9 +318,14 @@ fn tract_err<'a>(model: &'a str, stage: &'static str) -> impl Fn(TractError) -> 
 fn shape_error(model: &str, [h, w]: [usize; 2], e: TractError) -> ModelError {
     let full = format!("{e:#}");
     match failed_node(&full) {
-        Some((node, op)) => {
-            ModelError::InputShape { model: model.to_string(), h, w, node, op, detail: short_detail(&full, 160) }
-        }
+        Some((node, op)) => ModelError::InputShape {
+            model: model.to_string(),
+            h: h as u32,
+            w: w as u32,
+            node,
+            op: op.into(),
+            detail: short_detail(&full, 160).into(),
+        },
         None => ModelError::Tract {
             model: model.to_string(),
             stage: "optimising the graph (unsupported operator or shape?)",
