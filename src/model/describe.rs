@@ -87,9 +87,11 @@ fn policy_in_words(fixed: Option<[usize; 2]>, multiple_of: Option<usize>) -> Str
 pub fn estimate_for(entry: &ModelEntry, input: [usize; 2]) -> Option<InferenceEstimate> {
     let b = entry.bench.as_ref()?;
     let ratio = (input[0] * input[1]) as f64 / (b.input[0] * b.input[1]).max(1) as f64;
-    let native = 6.0 * b.ms_per_face * ratio / 1000.0;
+    // Six faces at `input`, from a figure per face at the measured input.
+    let six_faces_seconds = |ms_per_face: f64| 6.0 * ms_per_face * ratio / 1000.0;
+    let native = six_faces_seconds(b.ms_per_face);
     let (wasm_seconds, wasm_basis) = match b.wasm_ms_per_face {
-        Some(ms) => (6.0 * ms * ratio / 1000.0, format!("wasm {ms:.0} ms per face measured")),
+        Some(ms) => (six_faces_seconds(ms), format!("wasm {ms:.0} ms per face measured")),
         None => (native * WASM_OVER_NATIVE, format!("wasm ×{WASM_OVER_NATIVE} as FastDepth measures")),
     };
     Some(InferenceEstimate {

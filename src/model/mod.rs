@@ -326,11 +326,7 @@ fn shape_error(model: &str, [h, w]: [usize; 2], e: TractError) -> ModelError {
             op: op.into(),
             detail: short_detail(&full, 160).into(),
         },
-        None => ModelError::Tract {
-            model: model.to_string(),
-            stage: "optimising the graph (unsupported operator or shape?)",
-            detail: short_detail(&full, 400),
-        },
+        None => tract_err(model, "optimising the graph (unsupported operator or shape?)")(e),
     }
 }
 

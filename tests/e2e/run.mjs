@@ -265,25 +265,28 @@ async function runMode(mode) {
       }, want, { timeout: 60_000 });
       return page.locator('#model-info').textContent();
     };
+    // One run of the 512×256 panorama with the model and settings in place.
+    const runPano512 = async () => {
+      const b = await marker(page);
+      await page.setInputFiles('#pano-input', file('pano512.png', 'image/png', pano512));
+      return waitResult(page, b);
+    };
+    // Random weights: only that the run completes with mostly valid, finite depth is judged.
+    const checkFixtureRun = (run, label) => check(run.width === 512 && Number.isFinite(run.median) && run.min > 0 && run.validPixels > 0.5 * 512 * 256,
+      label, JSON.stringify({ w: run.width, min: run.min, median: run.median, valid: run.validPixels }));
     const dav2 = fs.readFileSync(new URL('../assets/models/depth-anything-v2-tiny.onnx', import.meta.url));
     let described = await modelInfo('dav2.onnx', dav2, 'depth-anything-v2');
     log(`       DAv2 fixture → ${described}`);
     check(/tensor names/.test(described) && /disparity/.test(described) && /No normals/.test(described) && /multiple of 14/.test(described) && /Estimated model time in this page: about/.test(described),
       'a Depth Anything V2 export is recognised by its tensor names, with its meaning, input and an estimated time', described);
     // … and it runs end to end in the page (random weights: only the run is judged)
-    let before = await marker(page);
-    await page.setInputFiles('#pano-input', file('pano512.png', 'image/png', pano512));
-    const famRun = await waitResult(page, before);
+    const famRun = await runPano512();
     check(famRun.width === 512 && Number.isFinite(famRun.median) && famRun.min > 0, 'the Depth Anything V2 fixture runs end to end in the page', JSON.stringify({ w: famRun.width, min: famRun.min, median: famRun.median }));
     // MiDaS v2.1 Small: recognised by its tensor names too, no facts, runs end to end
     const midas = fs.readFileSync(new URL('../assets/models/midas-v21-small-tiny.onnx', import.meta.url));
     described = await modelInfo('midas.onnx', midas, 'midas-v21-small');
     check(/disparity/.test(described) && /No normals/.test(described) && /Estimated model time/.test(described), 'a MiDaS v2.1 Small export is recognised: disparity, no normals, an estimated time', described);
-    before = await marker(page);
-    await page.setInputFiles('#pano-input', file('pano512.png', 'image/png', pano512));
-    const midasRun = await waitResult(page, before);
-    check(midasRun.width === 512 && Number.isFinite(midasRun.median) && midasRun.min > 0 && midasRun.validPixels > 0.5 * 512 * 256,
-      'the MiDaS v2.1 Small fixture runs end to end in the page', JSON.stringify({ w: midasRun.width, min: midasRun.min, median: midasRun.median, valid: midasRun.validPixels }));
+    checkFixtureRun(await runPano512(), 'the MiDaS v2.1 Small fixture runs end to end in the page');
     const m3d = fs.readFileSync(new URL('../assets/models/metric3d-like-tiny.onnx', import.meta.url));
     described = await modelInfo('m3d.onnx', m3d, 'metric3d-v2');
     check(/metric depth/.test(described) && /also gives surface normals/.test(described) && /fixed 616×1064/.test(described), 'a Metric3D-like export: metric depth with normals, fixed input', described);
@@ -296,11 +299,7 @@ async function runMode(mode) {
     await page.fill('#depth-range', '5,1');
     await badInput(page, 'a valid depth range with min above max', { pano: file('pano512.png', 'image/png', pano512), code: 'BAD_OPTION' });
     await page.fill('#depth-range', '1e-6,1e5');
-    before = await marker(page);
-    await page.setInputFiles('#pano-input', file('pano512.png', 'image/png', pano512));
-    const m3dRun = await waitResult(page, before);
-    check(m3dRun.width === 512 && Number.isFinite(m3dRun.median) && m3dRun.min > 0 && m3dRun.validPixels > 0.5 * 512 * 256,
-      'the Metric3D-like fixture (depth + normals) runs end to end in the page', JSON.stringify({ w: m3dRun.width, min: m3dRun.min, median: m3dRun.median, valid: m3dRun.validPixels }));
+    checkFixtureRun(await runPano512(), 'the Metric3D-like fixture (depth + normals) runs end to end in the page');
     await page.fill('#f-size', '');
     await page.fill('#depth-range', '');
     if (!factsWasOpen) await page.click('#facts summary');
@@ -308,7 +307,7 @@ async function runMode(mode) {
     check(/not a valid ONNX model/.test(described), 'a file that is not ONNX is said to be unusable before any run', described);
     described = await modelInfo('fastdepth.onnx', modelBytes, 'fastdepth');
     check(/known model/.test(described) && /checksum, verified here/.test(described) && /metric depth/.test(described) && /Estimated model time/.test(described), 'FastDepth is recognised by its checksum', described);
-    before = await marker(page);
+    let before = await marker(page);
     const nReq = requests.length;
     const tIn = Date.now();
     await page.setInputFiles('#pano-input', file('pano1024.png', 'image/png', pano1024));
