@@ -31,7 +31,7 @@ struct LevelParams {
     coarse_width: u32,   // the previous level (solver_upsample only)
     coarse_height: u32,
     groups: u32,         // workgroups of a per-pixel dispatch (= partial sums to reduce)
-    _pad: u32,
+    upsample_correction: u32, // 1: solver_upsample carries the coarse correction (depth-only faces)
 }
 
 struct Step {

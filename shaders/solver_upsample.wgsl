@@ -1,12 +1,15 @@
 // solver_upsample: edge-aware ×2 upsampling of (n, D) from the previous level, guided by this
 // level's λ·D̄ (joint bilateral; the CPU reference is optim::cpu::upsample). Columns wrap, rows
-// clamp. Host: src/gpu/solver.rs.
+// clamp. With lp.upsample_correction (faces without model normals) it carries the coarse
+// level's correction ln(D_c / λ·D̄_c) onto this level's λ·D̄ instead of the coarse depth.
+// Host: src/gpu/solver.rs.
 
 @group(0) @binding(0) var<uniform> lp: LevelParams;
 @group(0) @binding(1) var<storage, read> pix: array<PixelStatic>;
 @group(0) @binding(2) var<storage, read> coarse: array<vec4<f32>>;
-@group(0) @binding(3) var<storage, read_write> vars: array<vec4<f32>>;
-@group(0) @binding(4) var<storage, read> state: array<f32>;
+@group(0) @binding(3) var<storage, read> coarse_pix: array<PixelStatic>;
+@group(0) @binding(4) var<storage, read_write> vars: array<vec4<f32>>;
+@group(0) @binding(5) var<storage, read> state: array<f32>;
 
 @compute @workgroup_size(WG)
 fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
@@ -30,6 +33,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
     var wsum = 0.0;
     var dsum = 0.0;
     var nsum = vec3<f32>(0.0);
+    var log_correction = 0.0;
     for (var t = 0u; t < 4u; t++) {
         let dx = i32(t & 1u);
         let dy = t >> 1u;
@@ -37,17 +41,22 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
         let by = select(1.0 - fy, fy, dy == 1u);
         let cu = u32(((i32(x0) + dx) % i32(wc) + i32(wc)) % i32(wc));
         let cv = min(u32(y0) + dy, hc - 1u);
-        let c = coarse[cv * wc + cu];
+        let k = cv * wc + cu;
+        let c = coarse[k];
         let ld = log(c.w / guide);
         let w = bx * by * exp(-ld * ld * inv_2s2);
         wsum += w;
         dsum += w * c.w;
         nsum += w * c.xyz;
+        if (lp.upsample_correction != 0u) {
+            let cp = coarse_pix[k];
+            log_correction += w * log(c.w / (state[S_SCALE + cp.face] * cp.depth_bar));
+        }
     }
     var d = guide;
     var n = p.normal_bar;
     if (wsum > 1e-4) {
-        d = dsum / wsum;
+        d = select(dsum / wsum, guide * exp(log_correction / wsum), lp.upsample_correction != 0u);
         n = normalize_or(nsum, p.normal_bar);
     }
     vars[i] = vec4<f32>(n, clamp(d, lp.min_depth, lp.max_depth));

@@ -32,7 +32,9 @@ pub struct LevelParams {
     pub coarse_width: u32,
     pub coarse_height: u32,
     pub groups: u32,
-    pub _pad: u32,
+    /// 1 when the upsampling carries the coarse level's correction (faces without model
+    /// normals, `optim::cpu::upsample`), 0 when it carries its depth.
+    pub upsample_correction: u32,
 }
 
 /// One iteration's step: rates and Adam bias corrections (storage array, one per iteration).
@@ -148,7 +150,7 @@ pub const KERNELS: [KernelDef; 7] = [
         kernel: Kernel::Upsample,
         name: "solver_upsample",
         body: include_str!("../../shaders/solver_upsample.wgsl"),
-        bindings: &["lp", "pix", "coarse", "vars", "state"],
+        bindings: &["lp", "pix", "coarse", "coarse_pix", "vars", "state"],
     },
     KernelDef {
         kernel: Kernel::Geometry,
@@ -237,7 +239,7 @@ mod tests {
                 "LevelParams",
                 rust_fields!(LevelParams: n, k, width, height, alpha, planar_scale, data_scale, w_depth, w_normal,
                     w_planar, min_depth, max_depth, beta1, beta2, adam_eps, inv_n, coarse_width, coarse_height,
-                    groups, _pad),
+                    groups, upsample_correction),
             ),
             ("Step", rust_fields!(Step: lr_depth, lr_normal, lr_scale, c1, c2, update, _pad0, _pad1)),
             (

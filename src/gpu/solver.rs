@@ -220,6 +220,8 @@ pub struct GpuKernels<'a> {
 /// One level on the GPU: its variables and what its iterations bind.
 pub struct GpuLevel {
     vars: wgpu::Buffer,
+    /// The level's pixels (the next level's correction upsampling reads D̄ and the face).
+    pix: wgpu::Buffer,
     loss_log: wgpu::Buffer,
     /// Geometry, plane terms, gather, Adam, finish.
     iteration: [(Kernel, wgpu::BindGroup); 5],
@@ -308,7 +310,7 @@ impl<'a> GpuKernels<'a> {
             coarse_width: coarse.map_or(0, |c| c.1.grid.width() as u32),
             coarse_height: coarse.map_or(0, |c| c.1.grid.height() as u32),
             groups,
-            _pad: 0,
+            upsample_correction: level.depth_only() as u32,
         };
         let lp = gpu.buffer("level params", bytemuck::bytes_of(&lp), wgpu::BufferUsages::UNIFORM);
         let pix = gpu.buffer("pixels", bytemuck::cast_slice(&pix), STORAGE);
@@ -324,7 +326,14 @@ impl<'a> GpuKernels<'a> {
             None => gpu.bind(Kernel::Init, &[("lp", &lp), ("pix", &pix), ("vars", &vars), ("state", state)])?,
             Some((c, _)) => gpu.bind(
                 Kernel::Upsample,
-                &[("lp", &lp), ("pix", &pix), ("coarse", &c.vars), ("vars", &vars), ("state", state)],
+                &[
+                    ("lp", &lp),
+                    ("pix", &pix),
+                    ("coarse", &c.vars),
+                    ("coarse_pix", &c.pix),
+                    ("vars", &vars),
+                    ("state", state),
+                ],
             )?,
         };
         let iteration = [
@@ -391,7 +400,7 @@ impl<'a> GpuKernels<'a> {
                 )?,
             ),
         ];
-        Ok((GpuLevel { vars, loss_log, iteration, groups }, start))
+        Ok((GpuLevel { vars, pix, loss_log, iteration, groups }, start))
     }
 
     /// Encode: iterations `first..=last` into one compute pass (the last evaluation of a level

@@ -26,6 +26,14 @@ pub const UPSAMPLE_SIGMA_LOG: f32 = 0.05;
 /// neighbours times a range weight on log depth against the finer level's λ·D̄ (the guide).
 /// Where no coarse neighbour matches the guide (a thin structure the coarse level lost), the
 /// guide itself and n̄ are used.
+///
+/// Faces without model normals ([`Level::depth_only`]) upsample the coarse level's *correction*
+/// instead of its depth: D = λ·D̄ · exp(⟨ln(D_c / λ·D̄_c)⟩), the same weights (a multigrid
+/// correction step). The coarse levels remove what is low-frequency (the steps where faces meet,
+/// a face's tilt) and the finer level starts from its own data plus that correction, so the
+/// detail that a coarse grid cannot hold is not smoothed away before the level starts (issue 12,
+/// `cargo bench --bench refine`: at 512 wide F rose on four of five error models, e.g. noisy
+/// 87.49 → 87.66, offset 93.12 → 93.22).
 pub fn upsample(
     coarse: &Level,
     depth_c: &[f32],
@@ -36,6 +44,7 @@ pub fn upsample(
     let (wc, hc) = (coarse.grid.width(), coarse.grid.height());
     let (wf, hf) = (fine.grid.width(), fine.grid.height());
     let inv_2s2 = 1.0 / (2.0 * UPSAMPLE_SIGMA_LOG * UPSAMPLE_SIGMA_LOG);
+    let correction = fine.depth_only();
     let mut depth = Vec::with_capacity(fine.len());
     let mut normals = Vec::with_capacity(fine.len());
     for v in 0..hf {
@@ -49,6 +58,7 @@ pub fn upsample(
             let mut wsum = 0.0;
             let mut dsum = 0.0;
             let mut nsum = Vec3::ZERO;
+            let mut log_correction = 0.0;
             for (dx, dy, b) in
                 [(0, 0, (1.0 - fx) * (1.0 - fy)), (1, 0, fx * (1.0 - fy)), (0, 1, (1.0 - fx) * fy), (1, 1, fx * fy)]
             {
@@ -60,9 +70,12 @@ pub fn upsample(
                 wsum += w;
                 dsum += w * depth_c[k];
                 nsum += w * normal_c[k];
+                if correction {
+                    log_correction += w * (depth_c[k] / (scales[coarse.face[k] as usize] * coarse.depth_bar[k])).ln();
+                }
             }
             if wsum > 1e-4 {
-                depth.push(dsum / wsum);
+                depth.push(if correction { guide * (log_correction / wsum).exp() } else { dsum / wsum });
                 normals.push(nsum.normalize_or(fine.normal_bar[i]));
             } else {
                 depth.push(guide);
@@ -289,5 +302,50 @@ impl Solver for CpuSolver {
             if cfg!(target_arch = "wasm32") { ", single-threaded" } else { ", multi-threaded" }
         );
         Ok(out)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::geometry::{CubeFace, ErpGrid};
+    use crate::optim::prepare::{derive_normals_without_model, prepare};
+    use crate::optim::{FacePredictions, Method};
+    use crate::synth::{simulate_model, ModelErrors, RoomScene};
+
+    /// Level 1 upsampled from level 0 whose depth is λ·D̄ × 1.03 everywhere: depth-only levels
+    /// carry that correction onto their own λ·D̄ (so their detail survives; where no coarse
+    /// neighbour is within the range weight, the guide itself), levels with model normals
+    /// interpolate the coarse depth.
+    #[test]
+    fn depth_only_levels_upsample_the_correction_and_keep_their_detail() {
+        let scene = RoomScene::random(3);
+        let rgb = scene.render_erp(ErpGrid::from_width(256).unwrap()).rgb;
+        let sim = simulate_model(&scene.render_faces(CubeFace::new(64).unwrap()), &ModelErrors::default(), 3);
+        let scales = [1.1, 0.9, 1.0, 1.2, 0.8, 1.05];
+        let upsampled = |model_normals: bool| {
+            let preds = FacePredictions {
+                z_depth_m: sim.z_depth_m.clone(),
+                normals_cam: model_normals.then(|| sim.normals_cam.clone()),
+                per_face_affine: false,
+            };
+            let params = RefineParams::default();
+            let mut prepared = prepare(&rgb, &preds, &params, Method::Rpg360).unwrap();
+            derive_normals_without_model(&mut prepared, &scales, &params);
+            let (coarse, fine) = (&prepared.levels[0], &prepared.levels[1]);
+            assert_eq!(fine.depth_only(), !model_normals);
+            let depth_c: Vec<f32> =
+                (0..coarse.len()).map(|i| 1.03 * scales[coarse.face[i] as usize] * coarse.depth_bar[i]).collect();
+            let (depth, _) = upsample(coarse, &depth_c, &coarse.normal_bar, fine, &scales);
+            let guide: Vec<f32> = (0..fine.len()).map(|i| scales[fine.face[i] as usize] * fine.depth_bar[i]).collect();
+            // The fraction of pixels at 1.03·λD̄ (the rest: no coarse neighbour within the range
+            // weight, where the guide itself is used).
+            depth.iter().zip(&guide).filter(|(d, g)| (*d / (1.03 * *g) - 1.0).abs() < 1e-5).count() as f64
+                / fine.len() as f64
+        };
+        let depth_only = upsampled(false);
+        assert!(depth_only > 0.97, "depth-only: {depth_only} of the pixels carry the correction exactly");
+        let with_normals = upsampled(true);
+        assert!(with_normals < 0.5, "with model normals the coarse depth is interpolated: {with_normals}");
     }
 }

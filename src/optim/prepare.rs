@@ -50,6 +50,13 @@ impl Level {
         self.dirs.len()
     }
 
+    /// Whether the level's faces came without model normals (n̄ and m derived from the depth by
+    /// [`derive_normals_without_model`]): the solver then upsamples corrections, not depth, and
+    /// guards the depth edges (`super::cpu::upsample`, `super::guard`).
+    pub fn depth_only(&self) -> bool {
+        self.noise_rel.is_some()
+    }
+
     /// True for an empty level (never, for a validated grid).
     pub fn is_empty(&self) -> bool {
         self.dirs.is_empty()
@@ -318,7 +325,8 @@ pub fn derive_normals_without_model(prepared: &mut Prepared, scales: &[f32; 6], 
         level.confidence_sum = conf.iter().sum::<f32>().max(1e-6);
         level.confidence = conf;
         level.normal_bar = normals;
-        level.noise_rel = noise_level_rel(&aligned, &level.valid, &level.face, w, h);
+        // Too few pixels to measure the noise: taken as none (the edge guard's floor applies).
+        level.noise_rel = Some(noise_level_rel(&aligned, &level.valid, &level.face, w, h).unwrap_or(0.0));
     }
 }
 
