@@ -79,8 +79,8 @@ mod native {
         let mut md = String::new();
         let _ = writeln!(md, "# naive vs seam vs rpg360 — {rooms} synthetic rooms, simulated model errors\n");
         let mut summary = String::new();
-        let _ = writeln!(summary, "| size | errors | faces | seam Chamfer | rpg360 Chamfer | seam F@0.1 | rpg360 F@0.1 | seam IoU | rpg360 IoU | start Chamfer / F / IoU |");
-        let _ = writeln!(summary, "|---|---|---|---|---|---|---|---|---|---|");
+        let _ = writeln!(summary, "| size | errors | faces | seam Chamfer | rpg360 Chamfer | seam F@0.1 | rpg360 F@0.1 | seam IoU | rpg360 IoU | start Chamfer / F / IoU | blended start Chamfer / F / IoU |");
+        let _ = writeln!(summary, "|---|---|---|---|---|---|---|---|---|---|---|");
         for &w in &widths {
             for error_name in &error_names {
                 let errors = ModelErrors::preset(error_name)
@@ -105,7 +105,7 @@ mod native {
             faces_label, rayon::current_num_threads());
                     let grid = ErpGrid::from_width(w).expect("bench width");
                     let face = CubeFace::new(w / 4).expect("face size");
-                    let mut per_method: Vec<Vec<DepthMetrics>> = vec![Vec::new(); 4];
+                    let mut per_method: Vec<Vec<DepthMetrics>> = vec![Vec::new(); 5];
                     let mut level_secs = [0.0f64; 3];
                     let mut total_secs = 0.0;
                     let mut prep_secs = 0.0;
@@ -169,6 +169,15 @@ mod native {
                             let r = refine(&gt.rgb, &start, Method::Seam, &params, &mut |_| {}).expect("refine");
                             per_method[3]
                                 .push(evaluate_depth(&r.radial_depth_m, &gt.radial_depth_m, &opts).expect("eval"));
+                            // And after the seam blend: what the solver itself starts from.
+                            let b = rpg360::optim::blend::seam_blend(&start.z_depth_m).expect("seam blend");
+                            let blended = FacePredictions {
+                                z_depth_m: rpg360::optim::blend::apply(&start.z_depth_m, &b),
+                                ..start
+                            };
+                            let r = refine(&gt.rgb, &blended, Method::Seam, &params, &mut |_| {}).expect("refine");
+                            per_method[4]
+                                .push(evaluate_depth(&r.radial_depth_m, &gt.radial_depth_m, &opts).expect("eval"));
                         }
                     }
                     let _ = writeln!(
@@ -181,7 +190,8 @@ mod native {
                     );
                     let _ = writeln!(md, "| method | AbsRel | RMSE (m) | δ1 | Chamfer (m) | F@0.1 | IoU@0.1 | F@0.2 |");
                     let _ = writeln!(md, "|---|---|---|---|---|---|---|---|");
-                    let names = ["naive", "seam", "rpg360", "rpg360's start (affine seam)"];
+                    let names =
+                        ["naive", "seam", "rpg360", "rpg360's start (affine seam)", "its start after the seam blend"];
                     let means: Vec<DepthMetrics> = per_method.iter().filter_map(|v| mean_metrics(v)).collect();
                     for (name, m) in names.iter().zip(&means) {
                         let _ = writeln!(
@@ -195,7 +205,7 @@ mod native {
                 r.chamfer - s.chamfer, r.f_score - s.f_score, r.iou - s.iou, r.abs_rel - s.abs_rel, r.rmse - s.rmse, r.delta1 - s.delta1);
                     let _ = writeln!(
                         summary,
-                        "| {w}×{} | {error_name} | {faces_kind} | {:.4} | {:.4} | {:.2} | {:.2} | {:.2} | {:.2} | {} |",
+                        "| {w}×{} | {error_name} | {faces_kind} | {:.4} | {:.4} | {:.2} | {:.2} | {:.2} | {:.2} | {} | {} |",
                         w / 2,
                         s.chamfer,
                         r.chamfer,
@@ -204,6 +214,10 @@ mod native {
                         s.iou,
                         r.iou,
                         means.get(3).map_or("–".to_string(), |m| format!(
+                            "{:.4} / {:.2} / {:.2}",
+                            m.chamfer, m.f_score, m.iou
+                        )),
+                        means.get(4).map_or("–".to_string(), |m| format!(
                             "{:.4} / {:.2} / {:.2}",
                             m.chamfer, m.f_score, m.iou
                         ))

@@ -328,16 +328,16 @@ fn refine_cli_reports_bad_input() {
 
 /// Issue 12: faces without model normals (every model users run today). With the paper's
 /// weights and free λ, rpg360 fell well below seam alignment here; starting from the per-face
-/// affine correction, with plane-fit normals, the depth-only regime (`RefineParams::effective`)
-/// and the noise guard, it must beat the paper's seam alignment on Chamfer, F and IoU. Not yet
-/// on the `smooth` model at this small size (faces of 64 px, edges blurred over 7): Chamfer
-/// 0.0911 vs seam 0.0865 (0.0944 before the finest level's rate was raised); the bench
-/// `refine` has the figures at 512 and 1024.
+/// affine correction and the seam blend, with plane-fit normals, the depth-only regime
+/// (`RefineParams::effective`), the correction upsampling and the edge guard, it must beat the
+/// paper's seam alignment on Chamfer, F and IoU under every error model (`smooth` at this small
+/// size, faces of 64 px with edges blurred over 7, lost until the seam blend: Chamfer 0.0911 vs
+/// seam 0.0865); the bench `refine` has the figures at 512 and 1024.
 #[test]
 fn depth_only_rpg360_beats_seam_on_chamfer_f_and_iou() {
     let opts = EvalOptions::default();
     let params = RefineParams::default();
-    for errors in ["default", "noisy", "offset", "correlated"] {
+    for errors in ModelErrors::PRESETS {
         let c = case(1, 256);
         let sim = simulate_model(
             &RoomScene::random(1).render_faces(CubeFace::new(64).unwrap()),
@@ -356,6 +356,10 @@ fn depth_only_rpg360_beats_seam_on_chamfer_f_and_iou() {
         let ab = rpg.face_affine.expect("depth-only rpg360 fits the per-face affine");
         assert!(ab.iter().all(|[a, b]| *a > 0.0 && b.is_finite()), "{ab:?}");
         assert!(seam.face_affine.is_none());
+        // And from the seam blend, which closes the warp that the seams show.
+        let m = rpg.seam_mismatch_before_blend.expect("depth-only rpg360 blends the seams");
+        assert!(m > 0.0 && m < 0.3, "{errors}: median seam mismatch {m}");
+        assert!(seam.seam_mismatch_before_blend.is_none());
         for c in 0..6 {
             let rel = (rpg.scales_final[c] / rpg.scales_aligned[c] - 1.0).abs();
             assert!(rel < 1e-5, "{errors}: λ_{c} moved by {rel}");

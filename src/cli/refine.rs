@@ -324,6 +324,7 @@ pub fn write_refine_outputs(
         "aligned": result.scales_aligned,
         "final": result.scales_final,
         "face_affine": result.face_affine,
+        "seam_mismatch_before_blend": result.seam_mismatch_before_blend,
         "invalid_face_pixels": result.invalid_face_pixels,
         "face_kind": affine.map_or(FaceKind::Metric, |a| a.kind),
         "affine": affine,

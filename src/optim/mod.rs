@@ -23,6 +23,7 @@
 
 pub mod affine;
 pub mod align;
+pub mod blend;
 pub mod confidence;
 pub mod cpu;
 pub mod graph;
@@ -334,12 +335,16 @@ pub struct RefineResult {
     /// Confidence m at full resolution.
     pub confidence: Image<f32>,
     /// Merged input depth D̄ (radial metres, before any scale; after the per-face affine
-    /// correction when `face_affine` is set).
+    /// correction when `face_affine` is set, and after the seam blend when
+    /// `seam_mismatch_before_blend` is).
     pub merged_depth_m: Image<f32>,
     /// `rpg360` on metric faces without model normals: the per-face correction z ↦ α_c·z + β_c
     /// (β in metres) from the seams that it starts from ([`affine::metric_faces_affine`]); `None`
     /// otherwise, or when the fit was unusable (the faces are then used as they are).
     pub face_affine: Option<[[f32; 2]; 6]>,
+    /// `rpg360` without model normals: the median |Δ ln r| where faces meet before the seam
+    /// blend ([`blend::seam_blend`]) that the solver starts from; `None` otherwise.
+    pub seam_mismatch_before_blend: Option<f32>,
     /// Face index per pixel.
     pub face_index: Image<u8>,
     /// λ_c after seam alignment (1 for `naive`).
@@ -382,6 +387,23 @@ pub async fn refine_with<S: Solver, P: ProgressSink + ?Sized>(
         Some((faces, ab)) => {
             (&FacePredictions { z_depth_m: faces.clone(), normals_cam: None, per_face_affine: true }, Some(*ab))
         }
+        None => (preds, None),
+    };
+    // Then the warp that the seams show, spread over each face as a harmonic field
+    // ([`blend::seam_blend`]): the solver starts from faces that agree at the seams.
+    let blended = match (method, &preds.normals_cam) {
+        (Method::Rpg360, None) => {
+            let b = blend::seam_blend(&preds.z_depth_m)?;
+            let faces = blend::apply(&preds.z_depth_m, &b);
+            Some((faces, b.median_mismatch))
+        }
+        _ => None,
+    };
+    let (preds, seam_mismatch_before_blend) = match &blended {
+        Some((faces, m)) => (
+            &FacePredictions { z_depth_m: faces.clone(), normals_cam: None, per_face_affine: preds.per_face_affine },
+            Some(*m),
+        ),
         None => (preds, None),
     };
     let mut prepared = prepare::prepare(rgb, preds, params, method)?;
@@ -434,6 +456,7 @@ pub async fn refine_with<S: Solver, P: ProgressSink + ?Sized>(
         merged_depth_m: Image { width: w, height: h, pixels: full.depth_bar.clone() },
         face_index: Image { width: w, height: h, pixels: full.face.clone() },
         face_affine,
+        seam_mismatch_before_blend,
         scales_aligned,
         scales_final,
         levels,
