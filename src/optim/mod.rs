@@ -272,6 +272,23 @@ impl RefineParams {
         }
     }
 
+    /// For faces without model normals, [`Self::effective`]'s L_p weight scaled by
+    /// (σ̂ / [`DEPTH_ONLY_NOISE_REF`])², clamped to [1/16, 16], σ̂ the measured pixel noise of the
+    /// full-resolution level (`prepare::noise_level_rel`); unchanged for `None` (model normals).
+    /// Planarity is what denoises, and how much denoising pays depends on the noise: with a fixed
+    /// weight, faces whose error is a smooth bias with little noise lost what their start had
+    /// (`smooth`, 3 rooms at 512: F 92.50 against its start's 92.84), and very noisy faces kept
+    /// their noise (`noisy`: F 87.85). Measured with the variance rule (`cargo bench --bench
+    /// refine`): `smooth` (σ̂ 0.008) 92.80, `noisy` (σ̂ 0.038) 91.98; the rule with σ̂ itself
+    /// instead of σ̂² gave 92.72 and 92.03.
+    pub fn scaled_to_noise(mut self, noise_rel: Option<f32>) -> Self {
+        if let Some(sigma) = noise_rel.filter(|s| s.is_finite()) {
+            let factor = (sigma / DEPTH_ONLY_NOISE_REF).powi(2).clamp(1.0 / 16.0, 16.0);
+            self.w_planar *= factor;
+        }
+        self
+    }
+
     /// The learning rate at `iteration` of a level with base rate `lr` and `total` iterations.
     pub fn lr_at(&self, lr: f32, iteration: usize, total: usize) -> f32 {
         let slots: usize = self.lr_slots.iter().sum();
@@ -291,6 +308,10 @@ impl RefineParams {
 
 /// L_p's weight relative to the paper's for faces without model normals ([`RefineParams::effective`]).
 pub const DEPTH_ONLY_PLANAR_FACTOR: f32 = 0.02;
+
+/// The pixel noise (σ̂, relative) at which [`DEPTH_ONLY_PLANAR_FACTOR`] was measured (the
+/// `default` error model's 2 % noise reads 0.015): [`RefineParams::scaled_to_noise`].
+pub const DEPTH_ONLY_NOISE_REF: f32 = 0.015;
 
 /// The finest level's learning rate relative to the paper's for faces without model normals
 /// ([`RefineParams::effective`]): 0.005 → 0.5, the coarsest level's rate.
@@ -424,7 +445,8 @@ pub async fn refine_with<S: Solver, P: ProgressSink + ?Sized>(
         }
     };
     prepare::derive_normals_without_model(&mut prepared, &scales_aligned, params);
-    let solver_params = params.effective(prepared.model_normals);
+    let noise_rel = prepared.levels.last().and_then(|l| l.noise_rel);
+    let solver_params = params.effective(prepared.model_normals).scaled_to_noise(noise_rel);
     let params = &solver_params;
     let (prepared, depth, normals, scales_final, levels, backend, backend_reason, prepare_seconds) = if method
         == Method::Rpg360
@@ -511,6 +533,19 @@ mod tests {
         assert!((p.lr_at(0.5, 239, 300) - 0.05).abs() < 1e-7);
         assert!((p.lr_at(0.5, 240, 300) - 0.005).abs() < 1e-7);
         assert!((p.lr_at(0.5, 299, 300) - 0.005).abs() < 1e-7);
+    }
+
+    #[test]
+    fn planarity_follows_the_measured_noise_without_model_normals() {
+        let p = RefineParams::default().effective(false);
+        let w = |noise: Option<f32>| p.clone().scaled_to_noise(noise).w_planar;
+        assert_eq!(w(None), p.w_planar);
+        assert_eq!(w(Some(f32::NAN)), p.w_planar);
+        assert!((w(Some(DEPTH_ONLY_NOISE_REF)) / p.w_planar - 1.0).abs() < 1e-6);
+        assert!((w(Some(2.0 * DEPTH_ONLY_NOISE_REF)) / p.w_planar - 4.0).abs() < 1e-5);
+        assert!((w(Some(1.0)) / p.w_planar - 16.0).abs() < 1e-5);
+        assert!((w(Some(0.0)) / p.w_planar - 1.0 / 16.0).abs() < 1e-6);
+        assert!(p.clone().scaled_to_noise(Some(0.05)).validate().is_ok());
     }
 
     #[test]
