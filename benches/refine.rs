@@ -170,11 +170,7 @@ mod native {
                             per_method[3]
                                 .push(evaluate_depth(&r.radial_depth_m, &gt.radial_depth_m, &opts).expect("eval"));
                             // And after the seam blend: what the solver itself starts from.
-                            let b = rpg360::optim::blend::seam_blend(&start.z_depth_m).expect("seam blend");
-                            let blended = FacePredictions {
-                                z_depth_m: rpg360::optim::blend::apply(&start.z_depth_m, &b),
-                                ..start
-                            };
+                            let blended = rpg360::optim::depth_only_start(&preds).expect("depth-only start").faces;
                             let r = refine(&gt.rgb, &blended, Method::Seam, &params, &mut |_| {}).expect("refine");
                             per_method[4]
                                 .push(evaluate_depth(&r.radial_depth_m, &gt.radial_depth_m, &opts).expect("eval"));

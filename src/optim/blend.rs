@@ -236,16 +236,12 @@ fn bilinear(c: &[f32], x: f64, y: f64) -> f32 {
         + fy * ((1.0 - fx) * v(a0, b0 + 1) + fx * v(a0 + 1, b0 + 1))
 }
 
-/// Applies a [`SeamBlend`]: z · exp(c) per pixel (non-finite depth stays as it is).
-pub fn apply(faces: &FaceSet<f32>, blend: &SeamBlend) -> FaceSet<f32> {
-    std::array::from_fn(|c| {
-        let (z, lc) = (&faces[c], &blend.log_correction[c]);
-        Image {
-            width: z.width,
-            height: z.height,
-            pixels: z.pixels.iter().zip(&lc.pixels).map(|(z, l)| z * l.exp()).collect(),
-        }
-    })
+/// Applies a [`SeamBlend`] in place: z · exp(c) per pixel (non-finite depth stays as it is).
+pub fn apply(mut faces: FaceSet<f32>, blend: &SeamBlend) -> FaceSet<f32> {
+    for (z, lc) in faces.iter_mut().zip(&blend.log_correction) {
+        z.pixels.iter_mut().zip(&lc.pixels).for_each(|(z, l)| *z *= l.exp());
+    }
+    faces
 }
 
 #[cfg(test)]
@@ -289,7 +285,7 @@ mod tests {
         });
         let before = mismatch(&warped);
         let b = seam_blend(&warped).unwrap();
-        let blended = apply(&warped, &b);
+        let blended = apply(warped.clone(), &b);
         let after = mismatch(&blended);
         assert!(before > 0.01, "the warp shows at the seams: {before}");
         assert!(after < 0.35 * before, "seam mismatch {before} → {after}");
@@ -316,7 +312,7 @@ mod tests {
         faces[3].pixels.iter_mut().for_each(|z| *z = f32::NAN);
         let b = seam_blend(&faces).unwrap();
         assert!(b.log_correction.iter().all(|f| f.pixels.iter().all(|c| c.is_finite())));
-        let out = apply(&faces, &b);
+        let out = apply(faces, &b);
         assert!(out[3].pixels.iter().all(|z| z.is_nan()), "an invalid face stays invalid");
     }
 }

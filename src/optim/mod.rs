@@ -397,35 +397,13 @@ pub async fn refine_with<S: Solver, P: ProgressSink + ?Sized>(
     if progress.report(Stage::Prepare).await.is_break() {
         return Err(SolveError::Cancelled);
     }
-    // Without model normals, rpg360 starts from faces corrected per face by an affine map from
-    // the seams: a perspective model's per-face error is a scale *and* an offset, and the
-    // paper's scale-only alignment leaves the offset (issue 12, `cargo bench --bench refine`).
-    let corrected = match (method, &preds.normals_cam, preds.per_face_affine) {
-        (Method::Rpg360, None, false) => usable_affine(&preds.z_depth_m),
+    let depth_only = match (method, &preds.normals_cam) {
+        (Method::Rpg360, None) => Some(depth_only_start(preds)?),
         _ => None,
     };
-    let (preds, face_affine) = match &corrected {
-        Some((faces, ab)) => {
-            (&FacePredictions { z_depth_m: faces.clone(), normals_cam: None, per_face_affine: true }, Some(*ab))
-        }
-        None => (preds, None),
-    };
-    // Then the warp that the seams show, spread over each face as a harmonic field
-    // ([`blend::seam_blend`]): the solver starts from faces that agree at the seams.
-    let blended = match (method, &preds.normals_cam) {
-        (Method::Rpg360, None) => {
-            let b = blend::seam_blend(&preds.z_depth_m)?;
-            let faces = blend::apply(&preds.z_depth_m, &b);
-            Some((faces, b.median_mismatch))
-        }
-        _ => None,
-    };
-    let (preds, seam_mismatch_before_blend) = match &blended {
-        Some((faces, m)) => (
-            &FacePredictions { z_depth_m: faces.clone(), normals_cam: None, per_face_affine: preds.per_face_affine },
-            Some(*m),
-        ),
-        None => (preds, None),
+    let (preds, face_affine, seam_mismatch_before_blend) = match &depth_only {
+        Some(d) => (&d.faces, d.face_affine, Some(d.seam_mismatch_before_blend)),
+        None => (preds, None, None),
     };
     let mut prepared = prepare::prepare(rgb, preds, params, method)?;
     let full = &prepared.levels[prepared.levels.len() - 1];
@@ -486,6 +464,42 @@ pub async fn refine_with<S: Solver, P: ProgressSink + ?Sized>(
         backend,
         backend_reason,
         prepare_seconds,
+    })
+}
+
+/// What rpg360 starts from on faces without model normals ([`depth_only_start`]).
+#[derive(Clone, Debug)]
+pub struct DepthOnlyStart {
+    /// The corrected faces (no normals).
+    pub faces: FacePredictions,
+    /// The metric per-face affine map, when one was fitted and usable ([`RefineResult::face_affine`]).
+    pub face_affine: Option<[[f32; 2]; 6]>,
+    /// The median seam mismatch before the blend ([`RefineResult::seam_mismatch_before_blend`]).
+    pub seam_mismatch_before_blend: f32,
+}
+
+/// The faces rpg360 optimises when they come without model normals (issue 12, `cargo bench
+/// --bench refine`): metric faces are first corrected per face by an affine map from the seams
+/// (a perspective model's per-face error is a scale *and* an offset, and the paper's scale-only
+/// alignment leaves the offset; relative and disparity faces already had theirs, and an unusable
+/// fit leaves the faces as they are); then the warp that the seams show is spread over each face
+/// as a harmonic field ([`blend::seam_blend`]), so the solver starts from faces that agree at
+/// the seams. Model normals, if any, are dropped.
+pub fn depth_only_start(preds: &FacePredictions) -> Result<DepthOnlyStart, SolveError> {
+    let corrected = if preds.per_face_affine { None } else { usable_affine(&preds.z_depth_m) };
+    let (faces, face_affine) = match corrected {
+        Some((faces, ab)) => (faces, Some(ab)),
+        None => (preds.z_depth_m.clone(), None),
+    };
+    let blend = blend::seam_blend(&faces)?;
+    Ok(DepthOnlyStart {
+        faces: FacePredictions {
+            z_depth_m: blend::apply(faces, &blend),
+            normals_cam: None,
+            per_face_affine: preds.per_face_affine || face_affine.is_some(),
+        },
+        face_affine,
+        seam_mismatch_before_blend: blend.median_mismatch,
     })
 }
 
