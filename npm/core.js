@@ -83,7 +83,7 @@ function cancelled(signal) {
 // Options: every public function refuses a key it does not know (a misspelt `methd` would
 // otherwise be ignored and the default used without a word).
 
-const COMMON_OPTIONS = ['method', 'faceSize', 'backend', 'params', 'maxPixels', 'workingWidth', 'faceKind', 'onProgress', 'signal', 'stallSeconds'];
+const COMMON_OPTIONS = ['method', 'faceSize', 'backend', 'params', 'maxPixels', 'workingWidth', 'faceKind', 'views', 'onProgress', 'signal', 'stallSeconds'];
 /** The option keys of estimateDepth (EstimateOptions in index.d.ts). */
 export const ESTIMATE_OPTIONS = [...COMMON_OPTIONS, 'model', 'modelUrl', 'fetch', 'facts'];
 /** The option keys of refineFaces (RefineOptions in index.d.ts). */
@@ -716,7 +716,7 @@ function makeResult(out) {
 
 function rawOptions(options) {
   const o = {};
-  for (const k of ['method', 'faceSize', 'backend', 'params', 'facts', 'maxPixels', 'workingWidth', 'faceKind']) {
+  for (const k of ['method', 'faceSize', 'backend', 'params', 'facts', 'maxPixels', 'workingWidth', 'faceKind', 'views']) {
     if (options[k] !== undefined) o[k] = options[k];
   }
   return o;
@@ -766,9 +766,17 @@ export async function estimateDepth(image, options = {}) {
   return runRaw(options, (progress) => raw.estimateDepth(img, model, rawOptions(options), progress));
 }
 
-function toFaceArrays(faces, what, perPixel) {
-  if (!Array.isArray(faces) || faces.length !== 6) {
-    throw new RPG360Error('BAD_OPTION', `${what} must be an array of 6 faces (+x, −x, +y, −y, +z, −z), got ${Array.isArray(faces) ? faces.length : typeof faces}`);
+function toFaceArrays(faces, what, perPixel, views) {
+  if (views !== undefined && ![1, 2, 3].includes(views)) {
+    throw new RPG360Error('BAD_OPTION', `options.views must be 1 (the paper's cubemap), 2 (plus one turned 45°) or 3 (plus one tilted), not ${views}`);
+  }
+  // Without options.views: as many views as faces given (6 per view, 1 to 3 views).
+  const given = Array.isArray(faces) ? faces.length : 0;
+  const n = views === undefined ? (given % 6 === 0 && given >= 6 && given <= 18 ? given / 6 : 1) : (Number.isInteger(views) && views > 0 ? views : 1);
+  const expected = 6 * n;
+  if (!Array.isArray(faces) || faces.length !== expected) {
+    const which = expected === 6 ? '6 faces (+x, −x, +y, −y, +z, −z)' : `${expected} faces (6 per view, view 0 first, each +x, −x, +y, −y, +z, −z)`;
+    throw new RPG360Error('BAD_OPTION', `${what} must be an array of ${which}, got ${Array.isArray(faces) ? faces.length : typeof faces}`);
   }
   return faces.map((f, i) => {
     if (f instanceof Float32Array) return f;
@@ -777,13 +785,17 @@ function toFaceArrays(faces, what, perPixel) {
   });
 }
 
-/** Bring-your-own per-face predictions: refine six z-depth faces (and optional normals). */
+/**
+ * Bring-your-own per-face predictions: refine six z-depth faces (and optional normals); with
+ * several cubemaps (issue 15), 6·N faces, view 0 first (N = `options.views`, or the number of
+ * faces / 6).
+ */
 export async function refineFaces(image, depthFaces, normalFaces, options = {}) {
   checkOptions('refineFaces', options, REFINE_OPTIONS);
   if (options.signal && options.signal.aborted) throw cancelled(options.signal);
   await ensureInit();
-  const depth = toFaceArrays(depthFaces, 'depthFaces', 1);
-  const normals = normalFaces == null ? undefined : toFaceArrays(normalFaces, 'normalFaces', 3);
+  const depth = toFaceArrays(depthFaces, 'depthFaces', 1, options.views);
+  const normals = normalFaces == null ? undefined : toFaceArrays(normalFaces, 'normalFaces', 3, options.views);
   const img = await toRawImage(image);
   return runRaw(options, (progress) => raw.refineFacesWith(img, depth, normals, rawOptions(options), progress));
 }

@@ -195,6 +195,14 @@ export interface CommonOptions {
    * assumed without it).
    */
   faceKind?: FaceKind;
+  /**
+   * Cubemaps fused into one optimisation: 1 is the paper's; 2 adds one turned 45° about the
+   * vertical, 3 one tilted as well. estimateDepth: default 2. Each view costs six more model
+   * passes, and the views' faces are aligned jointly and fused where each face sees best, so the
+   * depth no longer depends on where the face boundaries fall. refineFaces takes 6 × views
+   * faces, view 0 first (default: the number of faces given / 6).
+   */
+  views?: 1 | 2 | 3;
   onProgress?: ProgressCallback;
   /**
    * Cancels the run: it rejects with an RPG360Error, code 'CANCELLED', name 'AbortError',

@@ -15,6 +15,13 @@ use crate::optim::{Method, RefineParams};
 pub const DEFAULT_METHOD: Method = Method::Rpg360;
 /// The backend when `options.backend` is not given (and the CLI's `--backend` default).
 pub const DEFAULT_BACKEND: BackendChoice = BackendChoice::Auto;
+/// Cubemaps fused when a model runs (`rpg360 run`/`batch`, `estimateDepth`, the page) and
+/// `views` is not given (issue 15, measured with `cargo bench --bench yaw_consistency` and
+/// `--bench views`): two cubemaps made the depth of real panoramas 2–6× more consistent under a
+/// turn and scored higher on every synthetic room, for twice the model passes; the third, tilted
+/// one was less consistent than two on the real panoramas. Bring-your-own faces (`refine`,
+/// `refineFaces`) default to as many views as faces given.
+pub const DEFAULT_VIEWS: usize = 2;
 /// Pixels above which a panorama is refused with TOO_LARGE (16384×8192, the largest accepted);
 /// `options.maxPixels` can lower it.
 pub const DEFAULT_MAX_PIXELS: usize = 16384 * 8192;
@@ -91,6 +98,8 @@ pub struct OptionsJs {
     /// What the depth faces hold: "metric", "relative" or "disparity" (`refineFacesWith`: the
     /// given faces, default metric; `estimateDepth`: overrides the model's output meaning).
     pub face_kind: Option<String>,
+    /// Cubemaps fused into one optimisation (1, 2 or 3; issue 15): [`RefineParams::views`].
+    pub views: Option<usize>,
 }
 
 /// [`OptionsJs`] checked: what `estimateDepth` and `refineFacesWith` run with (except the model
@@ -113,6 +122,9 @@ pub struct CheckedOptions {
     pub face_kind: Option<FaceKind>,
     /// Whether `options.facts` was given.
     pub has_facts: bool,
+    /// `options.views` when given (checked: 1..=3); `params.views` holds it too, or
+    /// [`DEFAULT_VIEWS`] (`estimateDepth`'s default: `refineFacesWith` counts the faces instead).
+    pub views: Option<usize>,
 }
 
 impl OptionsJs {
@@ -129,7 +141,15 @@ impl OptionsJs {
             None => DEFAULT_BACKEND,
             Some(b) => b.parse().map_err(|e: String| format!("options.backend: {e}"))?,
         };
-        let params = self.params.unwrap_or_default().apply();
+        let mut params = self.params.unwrap_or_default().apply();
+        if let Some(views) = self.views {
+            if !(1..=crate::geometry::MAX_VIEWS).contains(&views) {
+                return Err(format!(
+                    "options.views must be 1 (the paper's cubemap), 2 (plus one turned 45°) or 3 (plus one tilted), not {views}"
+                ));
+            }
+        }
+        params.views = self.views.unwrap_or(DEFAULT_VIEWS);
         params.validate().map_err(|e| format!("options.params: {e}"))?;
         if self.face_size == Some(0) {
             return Err("options.faceSize must be a positive number of pixels".into());
@@ -153,6 +173,7 @@ impl OptionsJs {
             working_width,
             face_kind,
             has_facts: self.facts.is_some(),
+            views: self.views,
         })
     }
 }
@@ -262,7 +283,7 @@ mod tests {
     fn field_names_come_from_serde() {
         assert_eq!(
             field_names::<OptionsJs>(),
-            ["method", "faceSize", "backend", "facts", "params", "maxPixels", "workingWidth", "faceKind"]
+            ["method", "faceSize", "backend", "facts", "params", "maxPixels", "workingWidth", "faceKind", "views"]
         );
         assert_eq!(field_names::<EvalOptionsJs>(), ["maxDepthM", "cropFraction", "medianAlign"]);
         let params = field_names::<ParamsJs>();
@@ -280,6 +301,9 @@ mod tests {
         let o = options_from_json(r#"{"method": "seam", "faceSize": 64, "params": {"window": 5}}"#).unwrap();
         assert_eq!((o.method, o.face_size, o.params.window), (Method::Seam, Some(64), 5));
         assert_eq!(options_from_json("null").unwrap().max_pixels, DEFAULT_MAX_PIXELS);
+        assert_eq!(options_from_json("null").unwrap().params.views, DEFAULT_VIEWS);
+        assert_eq!(options_from_json("null").unwrap().views, None);
+        assert_eq!(options_from_json(r#"{"views": 2}"#).unwrap().params.views, 2);
         for (json, text) in [
             (r#"{"methd": "seam"}"#, "options.methd is not an option"),
             (r#"{"params": {"windw": 5}}"#, "options.params.windw is not an option"),
@@ -287,6 +311,8 @@ mod tests {
             (r#"{"backend": "tpu"}"#, "tpu"),
             (r#"{"faceSize": 0}"#, "faceSize"),
             (r#"{"faceKind": "inverse"}"#, "faceKind"),
+            (r#"{"views": 4}"#, "options.views must be 1"),
+            (r#"{"views": 0}"#, "options.views must be 1"),
             (r#"{"faceSize": -3}"#, "options:"),
             ("[1, 2]", "options:"),
             ("{", "options:"),

@@ -9,7 +9,7 @@
 
 use glam::{Mat3, Vec3};
 
-use crate::geometry::{CubeFace, ErpGrid, Face, FaceSet, Image};
+use crate::geometry::{CubeFace, CubeView, ErpGrid, Face, FaceSet, Image};
 
 /// Deterministic SplitMix64: the same seed gives the same room on every platform.
 #[derive(Clone, Debug)]
@@ -328,15 +328,20 @@ impl RoomScene {
 
     /// Renders the six perspective faces (colour, z-depth, camera-frame normals).
     pub fn render_faces(&self, cam: CubeFace) -> RenderedFaces {
+        self.render_faces_in_view(cam, &CubeView::FRONT)
+    }
+
+    /// Renders the six faces of the cubemap `view` (issue 15).
+    pub fn render_faces_in_view(&self, cam: CubeFace, view: &CubeView) -> RenderedFaces {
         let f = cam.size();
         let per_face = Face::ALL.map(|face| {
-            let cam_from_world = face.cam_from_world();
-            let forward = face.world_from_cam().z_axis;
+            let cam_from_world = view.world_from_cam(face).transpose();
+            let forward = view.world_from_cam(face).z_axis;
             let (mut rgb, mut z, mut nrm) =
                 (Vec::with_capacity(f * f), Vec::with_capacity(f * f), Vec::with_capacity(f * f));
             for j in 0..f {
                 for i in 0..f {
-                    let dir = cam.dir_from_face_pixel(face, i, j);
+                    let dir = view.dir_from_face_pixel(&cam, face, i, j);
                     let hit = self.trace(dir);
                     rgb.push(hit.colour);
                     z.push(hit.distance_m * dir.dot(forward));

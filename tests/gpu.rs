@@ -7,10 +7,11 @@
 use std::ops::ControlFlow;
 
 use rpg360::backend::{BackendChoice, SolverBackend};
-use rpg360::geometry::{CubeFace, ErpGrid, Image};
+use rpg360::geometry::{CubeFace, CubeView, ErpGrid, Image};
 use rpg360::gpu::GpuOptions;
 use rpg360::metrics::{evaluate_depth, DepthMetrics, EvalOptions};
-use rpg360::optim::{refine_with, Backend, FacePredictions, Method, RefineParams, RefineResult, SolveError};
+use rpg360::optim::views::ViewFaces;
+use rpg360::optim::{refine_views_with, Backend, FacePredictions, Method, RefineParams, RefineResult, SolveError};
 use rpg360::progress::{ProgressSink, Stage};
 use rpg360::synth::{simulate_model, ModelErrors, RoomScene};
 
@@ -18,26 +19,32 @@ struct Case {
     rgb: Image<[f32; 3]>,
     gt: Image<f32>,
     preds: FacePredictions,
+    /// Issue 15: the other cubemaps' faces (each with its own simulated errors).
+    more_views: Vec<FacePredictions>,
 }
 
 fn case(seed: u64, width: usize) -> Case {
-    case_with(seed, width, true)
+    case_with(seed, width, true, 1)
 }
 
 /// `model_normals: false`: depth-only faces (plane-fit n̄, λ fixed, weaker L_p: issue 12).
-fn case_with(seed: u64, width: usize, model_normals: bool) -> Case {
+/// `views` > 1: several cubemaps fused before the optimisation (issue 15).
+fn case_with(seed: u64, width: usize, model_normals: bool, views: usize) -> Case {
     let scene = RoomScene::random(seed);
     let r = scene.render_erp(ErpGrid::from_width(width).unwrap());
-    let sim = simulate_model(&scene.render_faces(CubeFace::new(width / 4).unwrap()), &ModelErrors::default(), seed);
-    Case {
-        rgb: r.rgb,
-        gt: r.radial_depth_m,
-        preds: FacePredictions {
+    let cam = CubeFace::new(width / 4).unwrap();
+    let set = CubeView::set(views).unwrap();
+    let mut preds = set.iter().enumerate().map(|(v, view)| {
+        let sim =
+            simulate_model(&scene.render_faces_in_view(cam, view), &ModelErrors::default(), seed + 1000 * v as u64);
+        FacePredictions {
             z_depth_m: sim.z_depth_m,
             normals_cam: model_normals.then_some(sim.normals_cam),
             per_face_affine: false,
-        },
-    }
+        }
+    });
+    let first = preds.next().unwrap();
+    Case { rgb: r.rgb, gt: r.radial_depth_m, preds: first, more_views: preds.collect() }
 }
 
 /// The forced GPU backend, or None (skip) when this machine has no adapter and CI does not
@@ -62,7 +69,11 @@ fn gpu_backend() -> Option<SolverBackend> {
 }
 
 fn run(backend: &SolverBackend, c: &Case, params: &RefineParams) -> RefineResult {
-    pollster::block_on(refine_with(backend, &c.rgb, &c.preds, Method::Rpg360, params, &mut |_| {})).unwrap()
+    let views = CubeView::set(1 + c.more_views.len()).unwrap();
+    let faces = std::iter::once(&c.preds).chain(&c.more_views);
+    let vf: Vec<ViewFaces> = views.iter().zip(faces).map(|(view, faces)| ViewFaces { view: *view, faces }).collect();
+    let params = RefineParams { views: vf.len(), ..params.clone() };
+    pollster::block_on(refine_views_with(backend, &c.rgb, &vf, Method::Rpg360, &params, &mut |_| {})).unwrap()
 }
 
 fn metrics(r: &RefineResult, c: &Case) -> DepthMetrics {
@@ -74,8 +85,11 @@ fn gpu_and_cpu_solvers_agree() {
     let Some(gpu) = gpu_backend() else { return };
     let cpu = SolverBackend::cpu("reference");
     let params = RefineParams::default();
-    for (seed, width, model_normals) in [(5u64, 256usize, true), (11, 512, true), (5, 256, false)] {
-        let c = case_with(seed, width, model_normals);
+    // The last two: two cubemaps fused (issue 15), with and without model normals.
+    for (seed, width, model_normals, views) in
+        [(5u64, 256usize, true, 1usize), (11, 512, true, 1), (5, 256, false, 1), (7, 256, true, 2), (7, 256, false, 2)]
+    {
+        let c = case_with(seed, width, model_normals, views);
         let (a, b) = (run(&cpu, &c, &params), run(&gpu, &c, &params));
         assert_eq!(a.backend, Backend::Cpu);
         assert_eq!(b.backend, Backend::WebGpu, "{}", b.backend_reason);
@@ -85,7 +99,7 @@ fn gpu_and_cpu_solvers_agree() {
         let (median, p99, max) = (rel[rel.len() / 2], rel[rel.len() * 99 / 100], rel[rel.len() - 1]);
         let (ma, mb) = (metrics(&a, &c), metrics(&b, &c));
         let report = format!(
-            "room {seed} at {width} (model normals {model_normals}): per-pixel |ΔD|/D median {median:.2e}, p99 {p99:.2e}, max {max:.2e}\n  \
+            "room {seed} at {width} (model normals {model_normals}, views {views}): per-pixel |ΔD|/D median {median:.2e}, p99 {p99:.2e}, max {max:.2e}\n  \
              CPU: AbsRel {:.4} F {:.2} IoU {:.2} Chamfer {:.4} λ {:?}\n  GPU: AbsRel {:.4} F {:.2} IoU {:.2} Chamfer {:.4} λ {:?}",
             ma.abs_rel, ma.f_score, ma.iou, ma.chamfer, a.scales_final, mb.abs_rel, mb.f_score, mb.iou, mb.chamfer, b.scales_final
         );
@@ -169,7 +183,8 @@ fn a_sink_can_cancel_either_solver() {
     backends.extend(gpu_backend());
     for b in &backends {
         let mut sink = CancelAt(0, 3);
-        let e = pollster::block_on(refine_with(b, &c.rgb, &c.preds, Method::Rpg360, &params, &mut sink)).unwrap_err();
+        let e = pollster::block_on(rpg360::optim::refine_with(b, &c.rgb, &c.preds, Method::Rpg360, &params, &mut sink))
+            .unwrap_err();
         assert_eq!(e, SolveError::Cancelled, "{b:?}");
         assert_eq!(sink.0, 3, "stopped at the report that said so");
     }

@@ -320,7 +320,8 @@ async fn estimate_depth_runs_the_whole_pipeline_and_reports_every_stage() {
     let mut order: Vec<&str> = s.iter().map(|x| x.as_str()).collect();
     order.dedup();
     assert_eq!(order, ["decode", "model", "split", "inference", "prepare", "align", "solve", "done"]);
-    assert_eq!(s.iter().filter(|x| *x == "inference").count(), 7, "0 of 6, then each face");
+    // Two cubemaps by default (issue 15, DEFAULT_VIEWS): 0 of 12, then each face.
+    assert_eq!(s.iter().filter(|x| *x == "inference").count(), 13, "0 of 12, then each face");
 }
 
 #[wasm_bindgen_test]

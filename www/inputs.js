@@ -25,7 +25,7 @@ export function setupInputs(store, status) {
   const $ = (id) => document.getElementById(id);
   const el = {
     drop: $('drop'), pano: $('pano-input'), sample: $('sample'), panoName: $('pano-name'),
-    model: $('model-input'), modelName: $('model-name'), method: $('method'), backend: $('backend'), workingWidth: $('working-width'), iterations: $('iterations'),
+    model: $('model-input'), modelName: $('model-name'), method: $('method'), backend: $('backend'), workingWidth: $('working-width'), views: $('views'), iterations: $('iterations'),
     depthRange: $('depth-range'),
   };
 
@@ -108,7 +108,7 @@ export function setupInputs(store, status) {
     runSettings() {
       const useFile = document.querySelector('input[name=model]:checked').value === 'file';
       if (useFile && !store.modelFile) throw codedError('"My own ONNX file" is selected but no model file was chosen', 'NO_MODEL');
-      const options = { method: el.method.value, backend: el.backend.value, workingWidth: Number(el.workingWidth.value) };
+      const options = { method: el.method.value, backend: el.backend.value, workingWidth: Number(el.workingWidth.value), views: Number(el.views.value) };
       const iterations = numbers(el.iterations.value, 3, 'Iterations per level (coarse, middle, full size; e.g. 300,150,30)', (x) => Number.isInteger(x) && x >= 1);
       if (iterations) options.params = { iterations };
       const range = numbers(el.depthRange.value, 2, 'Valid depth (min,max in metres; e.g. 0.01,10)', (x) => Number.isFinite(x) && x > 0);

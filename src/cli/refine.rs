@@ -4,11 +4,13 @@ use std::path::{Path, PathBuf};
 
 use clap::Args;
 use rpg360::backend::{BackendChoice, SolverBackend};
+use rpg360::geometry::CubeView;
 use rpg360::geometry::{FaceSet, Image};
 use rpg360::io as rio;
 use rpg360::js_options::{DEFAULT_BACKEND, DEFAULT_METHOD};
 use rpg360::optim::affine::{faces_to_metric, AffineFit, FaceKind};
-use rpg360::optim::{refine_with, FacePredictions, Method, RefineParams};
+use rpg360::optim::views::ViewFaces;
+use rpg360::optim::{refine_views_with, FacePredictions, Method, RefineParams};
 
 use super::{in_file, make_dir, read, write, CliError, CliResult};
 
@@ -29,7 +31,9 @@ pub struct RefineArgs {
     #[arg(long)]
     rgb: PathBuf,
     /// Folder with depth_0 … depth_5 (.npy float32 F×F z-depth in metres, or .png uint16 mm)
-    /// and optionally normal_0.npy … normal_5.npy (float32 F×F×3, face camera frame).
+    /// and optionally normal_0.npy … normal_5.npy (float32 F×F×3, face camera frame). With
+    /// --views N > 1, view v ≥ 1 is in depth_v_0 … depth_v_5 (and normal_v_c.npy) beside them,
+    /// as `rpg360 run --views N` writes them.
     #[arg(long)]
     faces: PathBuf,
     /// Output folder (created if missing).
@@ -115,6 +119,11 @@ pub struct SolverArgs {
     /// geometric mean of the face scales.
     #[arg(long)]
     camera_height: Option<f32>,
+    /// Cubemaps fused into one optimisation: 1 (the paper's), 2 (plus one turned 45° about the
+    /// vertical) or 3 (plus one tilted). Each view costs six more model passes. Default: 2 for
+    /// `run` and `batch`; for `refine`, as many views as --faces holds.
+    #[arg(long)]
+    pub views: Option<usize>,
     /// The watchdog: a run that reports no progress for this many seconds is stopped with
     /// [STALLED] (exit status 3); 0 turns it off.
     #[arg(long = "watchdog", value_name = "SECONDS", default_value_t = super::watchdog::DEFAULT_WATCHDOG_SECONDS, value_parser = super::watchdog::parse_watchdog_seconds)]
@@ -157,31 +166,45 @@ impl SolverArgs {
             normal_lr: self.normal_lr.unwrap_or(d.normal_lr),
             scale_lr: self.scale_lr.unwrap_or(d.scale_lr),
             camera_height_m: self.camera_height,
+            views: self.views.unwrap_or(rpg360::js_options::DEFAULT_VIEWS),
             ..d
         }
     }
 }
 
-/// Reads the six faces of a folder, in the formats `rpg360 run` writes.
-pub fn read_faces(dir: &Path) -> CliResult<FacePredictions> {
+/// The file stem of face `c` of view `view` (`depth`, `normal`, `face`): `{what}_{c}` for view 0,
+/// `{what}_{view}_{c}` for the others.
+pub fn face_file_stem(what: &str, view: usize, c: usize) -> String {
+    if view == 0 {
+        format!("{what}_{c}")
+    } else {
+        format!("{what}_{view}_{c}")
+    }
+}
+
+/// Reads the six faces of view `view` from a folder ([`face_file_stem`]), in the formats
+/// `rpg360 run` writes.
+pub fn read_view_faces(dir: &Path, view: usize) -> CliResult<FacePredictions> {
     let mut depth = Vec::with_capacity(6);
     for c in 0..6 {
-        let npy = dir.join(format!("depth_{c}.npy"));
-        let png = dir.join(format!("depth_{c}.png"));
+        let npy = dir.join(format!("{}.npy", face_file_stem("depth", view, c)));
+        let png = dir.join(format!("{}.png", face_file_stem("depth", view, c)));
         let img = if npy.exists() {
             in_file(&npy, rio::read_npy_f32_2d(&read(&npy)?))?
         } else if png.exists() {
             in_file(&png, rio::decode_depth_png16(&read(&png)?, 1000.0))?
         } else {
+            let of_view = if view > 0 { format!(" of view {view}") } else { String::new() };
             return Err(CliError::Usage(format!(
-                "missing face {c}: expected {} or {} (faces are numbered 0..5: +x, −x, +y, −y, +z, −z)",
+                "missing face {c}{of_view}: expected {} or {} (faces are numbered 0..5: +x, −x, +y, −y, +z, −z)",
                 npy.display(),
                 png.display()
             )));
         };
         depth.push(img);
     }
-    let normal_paths: Vec<PathBuf> = (0..6).map(|c| dir.join(format!("normal_{c}.npy"))).collect();
+    let normal_paths: Vec<PathBuf> =
+        (0..6).map(|c| dir.join(format!("{}.npy", face_file_stem("normal", view, c)))).collect();
     let present = normal_paths.iter().filter(|p| p.exists()).count();
     let normals_cam = match present {
         0 => None,
@@ -194,8 +217,10 @@ pub fn read_faces(dir: &Path) -> CliResult<FacePredictions> {
         }
         k => {
             return Err(CliError::Usage(format!(
-                "found {k} of the 6 normal files in {}: give all of normal_0.npy … normal_5.npy or none",
-                dir.display()
+                "found {k} of the 6 normal files in {}: give all of {}.npy … {}.npy or none",
+                dir.display(),
+                face_file_stem("normal", view, 0),
+                face_file_stem("normal", view, 5)
             )))
         }
     };
@@ -211,21 +236,36 @@ pub fn refine_command(args: RefineArgs) -> CliResult<()> {
     args.solver.backend_choice()?;
     let pano = in_file(&args.rgb, rio::decode_panorama_working(&read(&args.rgb)?, args.working_width))?;
     let rgb = &pano.working;
-    let preds = read_faces(&args.faces)?;
-    let f = preds.z_depth_m[0].width;
-    if f * 16 < rgb.width || f > rgb.width {
-        return Err(CliError::Usage(format!(
-            "the faces are {f}×{f} but the panorama is {}×{}: faces must be between width/16 and width pixels (default width/4 = {})",
-            rgb.width,
-            rgb.height,
-            rgb.width / 4
-        )));
+    let mut params = args.solver.params();
+    // Without --views: as many views as the folder holds (view v ≥ 1 is depth_v_0 …).
+    params.views = args.solver.views.unwrap_or_else(|| {
+        let has = |v: usize| {
+            ["npy", "png"].iter().any(|e| args.faces.join(format!("{}.{e}", face_file_stem("depth", v, 0))).exists())
+        };
+        (1..rpg360::geometry::MAX_VIEWS).take_while(|&v| has(v)).count() + 1
+    });
+    let cube_views = CubeView::set(params.views).map_err(|e| CliError::Usage(format!("--views: {e}")))?;
+    let mut views = Vec::with_capacity(cube_views.len());
+    let mut affine = None;
+    for v in 0..cube_views.len() {
+        let preds = read_view_faces(&args.faces, v)?;
+        let f = preds.z_depth_m[0].width;
+        if f * 16 < rgb.width || f > rgb.width {
+            return Err(CliError::Usage(format!(
+                "the faces are {f}×{f} but the panorama is {}×{}: faces must be between width/16 and width pixels (default width/4 = {})",
+                rgb.width,
+                rgb.height,
+                rgb.width / 4
+            )));
+        }
+        let FacePredictions { z_depth_m, normals_cam, .. } = preds;
+        let (z_depth_m, fit) =
+            faces_to_metric(z_depth_m, args.face_kind, params.camera_height_m).map_err(rpg360::Error::from)?;
+        views.push(FacePredictions { z_depth_m, normals_cam, per_face_affine: fit.is_some() });
+        if v == 0 {
+            affine = fit;
+        }
     }
-    let params = args.solver.params();
-    let FacePredictions { z_depth_m, normals_cam, .. } = preds;
-    let (z_depth_m, affine) =
-        faces_to_metric(z_depth_m, args.face_kind, params.camera_height_m).map_err(rpg360::Error::from)?;
-    let preds = FacePredictions { z_depth_m, normals_cam, per_face_affine: affine.is_some() };
     if let Some(fit) = &affine {
         eprintln!(
             "{} faces aligned per face (affine) and scaled to a camera height of {} m{}",
@@ -246,8 +286,11 @@ pub fn refine_command(args: RefineArgs) -> CliResult<()> {
             last_level = p.level;
         }
     };
-    let result = pollster::block_on(refine_with(&backend, rgb, &preds, args.solver.method, &params, &mut report))
-        .map_err(rpg360::Error::from)?;
+    let view_faces: Vec<ViewFaces> =
+        cube_views.iter().zip(&views).map(|(view, faces)| ViewFaces { view: *view, faces }).collect();
+    let result =
+        pollster::block_on(refine_views_with(&backend, rgb, &view_faces, args.solver.method, &params, &mut report))
+            .map_err(rpg360::Error::from)?;
     write_refine_outputs(&args.out, &result, rgb, pano.full.as_ref(), &params, affine.as_ref())?;
     if result.invalid_face_pixels > 0 {
         eprintln!(
@@ -323,6 +366,8 @@ pub fn write_refine_outputs(
         "backend_reason": result.backend_reason,
         "aligned": result.scales_aligned,
         "final": result.scales_final,
+        "views": params.views,
+        "view_scales": result.view_scales,
         "face_affine": result.face_affine,
         "seam_mismatch_before_blend": result.seam_mismatch_before_blend,
         "invalid_face_pixels": result.invalid_face_pixels,

@@ -291,7 +291,13 @@ pub fn run_one(
         dog.beat(p.name());
         super::watchdog::test_stall(p.name());
         match p {
-            Stage::Inference { done, .. } if done > 0 && verbose => eprintln!("face {} predicted", done - 1),
+            Stage::Inference { done, total } if done > 0 && verbose => {
+                if total > 6 {
+                    eprintln!("view {} face {} predicted", (done - 1) / 6, (done - 1) % 6)
+                } else {
+                    eprintln!("face {} predicted", done - 1)
+                }
+            }
             Stage::Solve(s) if s.iteration == 0 && verbose => {
                 eprintln!("level {} ({} iterations): loss {:.5}", s.level, s.iterations, s.loss)
             }
@@ -315,6 +321,23 @@ pub fn run_one(
         }
         write(&faces_dir.join(format!("face_{c}.png")), &rio::encode_png_rgb(&out.face_rgb[c]).map_err(lib)?)?;
     }
+    // The other cubemaps' faces (issue 15), named as `refine --views N --faces` reads them.
+    for (k, view) in out.more_views.iter().enumerate() {
+        let v = k + 1;
+        for c in 0..6 {
+            let stem = |what| super::refine::face_file_stem(what, v, c);
+            write(
+                &faces_dir.join(format!("{}.npy", stem("depth"))),
+                &rio::write_npy_f32_2d(&view.z_depth_m[c]).map_err(lib)?,
+            )?;
+            if let Some(n) = &view.normals_cam {
+                write(
+                    &faces_dir.join(format!("{}.npy", stem("normal"))),
+                    &rio::write_npy_f32_vec3(&n[c]).map_err(lib)?,
+                )?;
+            }
+        }
+    }
     let seams = seam_jump_stats(&out.refined, &out.faces.z_depth_m, face_size);
     let summary = serde_json::json!({
         "model": model.spec().name,
@@ -324,6 +347,7 @@ pub fn run_one(
         "face_kind": out.affine.as_ref().map_or("metric", |a| a.kind.as_str()),
         "camera_height_assumed": out.affine.as_ref().is_some_and(|a| a.camera_height_assumed),
         "face_size": face_size,
+        "views": params.views,
         "input_size": pano.input_size(),
         "working_size": [rgb.width, rgb.height],
         "inference_seconds": out.inference_seconds,

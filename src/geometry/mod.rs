@@ -22,13 +22,16 @@ mod erp;
 mod image;
 mod resample;
 pub mod scale;
+mod views;
 
 pub use cubemap::{CubeFace, Face};
 pub use erp::{dir_from_erp_xy, erp_xy_from_dir, ErpGrid, MAX_ERP_HEIGHT, MIN_ERP_HEIGHT};
 pub use image::Image;
 pub use resample::{
-    erp_from_faces_colour, face_size_of, faces_from_erp_colour, faces_from_erp_depth, ErpFaceMap, FaceSet, MergedFaces,
+    erp_from_faces_colour, face_size_of, faces_from_erp_colour, faces_from_erp_colour_in_view, faces_from_erp_depth,
+    faces_from_erp_depth_in_view, ErpFaceMap, FaceSet, MergedFaces,
 };
+pub use views::{CubeView, MAX_VIEWS, SECOND_VIEW_YAW_DEG, THIRD_VIEW_PITCH_DEG};
 
 /// Errors of the geometry module: sizes that the ERP or cubemap conventions cannot accept.
 #[derive(Debug, thiserror::Error, PartialEq, Eq)]
@@ -51,6 +54,11 @@ pub enum GeometryError {
     /// The six faces do not all have the same square size.
     #[error("cube face {face} is {width}×{height} pixels, but every face must be {expected}×{expected}")]
     FaceSizeMismatch { face: usize, width: usize, height: usize, expected: usize },
+    /// A number of cubemaps (views) outside 1..=3.
+    #[error(
+        "views = {0} is not supported: use 1 (the paper's cubemap), 2 (plus one turned 45°) or 3 (plus one tilted)"
+    )]
+    BadViewCount(usize),
     /// A buffer does not hold width × height elements.
     #[error("{what} holds {len} values, but {width}×{height} needs {expected}")]
     BufferSize { what: &'static str, len: usize, width: usize, height: usize, expected: usize },

@@ -3,7 +3,7 @@
 
 use glam::Vec3;
 
-use super::{CubeFace, ErpGrid, Face, GeometryError, Image};
+use super::{CubeFace, CubeView, ErpGrid, Face, GeometryError, Image};
 
 /// Six face images in [`Face::ALL`] order.
 pub type FaceSet<T> = [Image<T>; 6];
@@ -80,11 +80,20 @@ fn sample_face_bilinear(face: &Image<[f32; 3]>, x: f64, y: f64) -> [f32; 3] {
 
 /// ERP colour → six faces of `face_size`² pixels, bilinear (METHOD.md §2 step 1).
 pub fn faces_from_erp_colour(erp: &Image<[f32; 3]>, face_size: usize) -> Result<FaceSet<[f32; 3]>, GeometryError> {
+    faces_from_erp_colour_in_view(erp, face_size, &CubeView::FRONT)
+}
+
+/// ERP colour → the six faces of the cubemap `view` (issue 15), bilinear.
+pub fn faces_from_erp_colour_in_view(
+    erp: &Image<[f32; 3]>,
+    face_size: usize,
+    view: &CubeView,
+) -> Result<FaceSet<[f32; 3]>, GeometryError> {
     let grid = check_erp(erp)?;
     let cam = CubeFace::new(face_size)?;
     Ok(Face::ALL.map(|face| {
         Image::from_fn(face_size, face_size, |i, j| {
-            let dir = cam.dir_from_face_pixel(face, i, j);
+            let dir = view.dir_from_face_pixel(&cam, face, i, j);
             let (x, y) = super::erp_xy_from_dir(dir, grid.width(), grid.height());
             sample_erp_bilinear(erp, x, y)
         })
@@ -94,11 +103,20 @@ pub fn faces_from_erp_colour(erp: &Image<[f32; 3]>, face_size: usize) -> Result<
 /// ERP radial depth → six faces of z-depth (nearest ERP pixel, divided by ρ). Used to simulate
 /// a perspective model from a ground-truth panorama and to measure the depth round trip.
 pub fn faces_from_erp_depth(erp_radial: &Image<f32>, face_size: usize) -> Result<FaceSet<f32>, GeometryError> {
+    faces_from_erp_depth_in_view(erp_radial, face_size, &CubeView::FRONT)
+}
+
+/// [`faces_from_erp_depth`] for the cubemap `view`.
+pub fn faces_from_erp_depth_in_view(
+    erp_radial: &Image<f32>,
+    face_size: usize,
+    view: &CubeView,
+) -> Result<FaceSet<f32>, GeometryError> {
     let grid = check_erp(erp_radial)?;
     let cam = CubeFace::new(face_size)?;
     Ok(Face::ALL.map(|face| {
         Image::from_fn(face_size, face_size, |i, j| {
-            let dir = cam.dir_from_face_pixel(face, i, j);
+            let dir = view.dir_from_face_pixel(&cam, face, i, j);
             let (x, y) = super::erp_xy_from_dir(dir, grid.width(), grid.height());
             let u = (x.floor() as usize).min(grid.width() - 1);
             let v = (y.floor() as usize).min(grid.height() - 1);
@@ -129,6 +147,8 @@ pub fn erp_from_faces_colour(faces: &FaceSet<[f32; 3]>, grid: ErpGrid) -> Result
 pub struct ErpFaceMap {
     grid: ErpGrid,
     cam: CubeFace,
+    /// The cubemap the faces belong to.
+    view: CubeView,
     /// Face index c per ERP pixel (which λ_c the pixel uses).
     face_index: Vec<u8>,
     /// Linear face pixel index j·F + i per ERP pixel.
@@ -151,13 +171,18 @@ pub struct MergedFaces {
 impl ErpFaceMap {
     /// Builds the lookup for an ERP grid and a face size.
     pub fn new(grid: ErpGrid, face_size: usize) -> Result<Self, GeometryError> {
+        Self::new_in_view(grid, face_size, CubeView::FRONT)
+    }
+
+    /// Builds the lookup for the faces of the cubemap `view` (issue 15).
+    pub fn new_in_view(grid: ErpGrid, face_size: usize, view: CubeView) -> Result<Self, GeometryError> {
         let cam = CubeFace::new(face_size)?;
         let n = grid.len();
         let (mut face_index, mut face_pixel, mut rho) =
             (Vec::with_capacity(n), Vec::with_capacity(n), Vec::with_capacity(n));
         for v in 0..grid.height() {
             for u in 0..grid.width() {
-                let dir = grid.dir_from_pixel(u, v);
+                let dir = view.dir_in_view(grid.dir_from_pixel(u, v));
                 let face = Face::from_dir(dir);
                 let (x, y) = cam.face_xy_from_dir(face, dir).unwrap_or((0.0, 0.0));
                 let (i, j) = cam.pixel_from_xy(x, y);
@@ -166,12 +191,23 @@ impl ErpFaceMap {
                 rho.push(cam.rho_at_pixel(i, j));
             }
         }
-        Ok(Self { grid, cam, face_index, face_pixel, rho })
+        Ok(Self { grid, cam, view, face_index, face_pixel, rho })
     }
 
     /// The ERP grid this map was built for.
     pub fn grid(&self) -> ErpGrid {
         self.grid
+    }
+
+    /// The cubemap this map was built for.
+    pub fn view(&self) -> CubeView {
+        self.view
+    }
+
+    /// ρ of the face pixel each ERP pixel uses: 1/ρ is the cosine between the ray and its face's
+    /// optical axis (1 at the face centre, 1/√3 at its corners).
+    pub fn rho(&self) -> &[f32] {
+        &self.rho
     }
 
     /// The face size F this map was built for.
@@ -228,7 +264,7 @@ impl ErpFaceMap {
                 let k = v * self.grid.width() + u;
                 let c = self.face_index[k] as usize;
                 let n_cam = normals_cam[c].pixels[self.face_pixel[k] as usize];
-                let n = Face::ALL[c].world_from_cam() * n_cam;
+                let n = self.view.world_from_cam(Face::ALL[c]) * n_cam;
                 let len = n.length();
                 pixels.push(if len.is_finite() && len > 1e-12 {
                     let n = n / len;
@@ -295,6 +331,58 @@ mod tests {
             let expect = [0.5 + 0.5 * fwd.x, 0.5 + 0.5 * fwd.y, 0.5 + 0.5 * fwd.z];
             for k in 0..3 {
                 assert!((c[k] - expect[k]).abs() < 0.05, "{face:?}: {c:?} vs {expect:?}");
+            }
+        }
+    }
+
+    #[test]
+    fn a_turned_view_sees_the_same_depth_as_the_front_one() {
+        // Constant radial depth 3 m everywhere: faces of any view hold 3/ρ and merge back to 3.
+        let grid = ErpGrid::new(128, 64).unwrap();
+        let erp = Image::filled(128, 64, 3.0f32);
+        for view in CubeView::set(crate::geometry::MAX_VIEWS).unwrap() {
+            let faces = faces_from_erp_depth_in_view(&erp, 32, &view).unwrap();
+            let map = ErpFaceMap::new_in_view(grid, 32, view).unwrap();
+            let back = map.radial_depth_from_faces(&faces).unwrap();
+            assert!(back.pixels.iter().all(|d| (d - 3.0).abs() < 1e-4), "{view:?}");
+            // Every face of the view owns some pixels; 1/ρ is a cosine.
+            let fi = map.face_index();
+            for c in 0..6u8 {
+                assert!(fi.pixels.contains(&c), "{view:?}: face {c} owns nothing");
+            }
+            assert!(map.rho().iter().all(|r| (1.0..=3f32.sqrt() + 1e-4).contains(r)));
+        }
+    }
+
+    #[test]
+    fn a_view_turned_90_degrees_shows_the_front_faces_permuted() {
+        // Yaw 90° maps the view's +z onto the world's +x: its +z face image is the front's +x one.
+        let erp = checker_erp(256);
+        let front = faces_from_erp_colour(&erp, 32).unwrap();
+        let turned = faces_from_erp_colour_in_view(&erp, 32, &CubeView::yawed(90.0)).unwrap();
+        let diff = front[Face::PosX.index()]
+            .pixels
+            .iter()
+            .zip(&turned[Face::PosZ.index()].pixels)
+            .flat_map(|(a, b)| (0..3).map(move |k| (a[k] - b[k]).abs()))
+            .fold(0.0f32, f32::max);
+        assert!(diff < 1e-4, "max colour difference {diff}");
+    }
+
+    #[test]
+    fn normals_of_a_turned_view_come_back_in_the_world_frame() {
+        // Every face reports the normal (0, 0, −1) in its camera (facing the camera): in the world
+        // that is minus the ray's face axis, whatever the view.
+        let grid = ErpGrid::new(64, 32).unwrap();
+        let view = CubeView::yawed(45.0);
+        let normals: FaceSet<Vec3> = std::array::from_fn(|_| Image::filled(16, 16, Vec3::new(0.0, 0.0, -1.0)));
+        let map = ErpFaceMap::new_in_view(grid, 16, view).unwrap();
+        let n = map.normals_from_faces(&normals).unwrap();
+        for v in 0..32 {
+            for u in 0..64 {
+                let dir = grid.dir_from_pixel(u, v);
+                let axis = view.world_from_cam(view.face_of_dir(dir)).z_axis;
+                assert!(n.at(u, v).abs_diff_eq(-axis, 1e-5), "({u}, {v})");
             }
         }
     }

@@ -49,16 +49,30 @@ pub fn seam_pairs(depth: &[f32], face: &[u8], valid: &[bool], width: usize, heig
     out
 }
 
-fn solve6(a: [[f64; 6]; 6], b: [f64; 6]) -> [f64; 6] {
-    // The system is SPD after the gauge row.
-    let x = super::linalg::solve_dense(a.iter().map(|r| r.to_vec()).collect(), b.to_vec());
-    std::array::from_fn(|c| x[c])
+/// One equation of a joint alignment over several cubemaps (issue 15): s_a − s_b = −r for faces
+/// a, b of any views (index 6·view + face), with a weight.
+#[derive(Clone, Copy, Debug)]
+pub struct WeightedPair {
+    /// Face of the first sample.
+    pub a: u8,
+    /// Face of the second sample.
+    pub b: u8,
+    /// ln D̄ of the first sample − ln D̄ of the second.
+    pub log_ratio: f32,
+    /// Weight (1 for a seam pair).
+    pub weight: f32,
 }
 
-/// Weighted least squares of s_a − s_b = −r with Σ s = 0.
-fn weighted_solve(pairs: &[(u8, u8, f64, f64)]) -> [f64; 6] {
-    let mut a = [[0.0; 6]; 6];
-    let mut b = [0.0; 6];
+impl From<&SeamPair> for WeightedPair {
+    fn from(p: &SeamPair) -> Self {
+        Self { a: p.a, b: p.b, log_ratio: p.log_ratio, weight: 1.0 }
+    }
+}
+
+/// Weighted least squares of s_a − s_b = −r over `n` faces with Σ s = 0.
+fn weighted_solve(pairs: &[(u8, u8, f64, f64)], n: usize) -> Vec<f64> {
+    let mut a = vec![vec![0.0; n]; n];
+    let mut b = vec![0.0; n];
     for &(fa, fb, r, w) in pairs {
         let (fa, fb) = (fa as usize, fb as usize);
         a[fa][fa] += w;
@@ -75,8 +89,9 @@ fn weighted_solve(pairs: &[(u8, u8, f64, f64)]) -> [f64; 6] {
         }
         row[r] += total * 1e-9; // a face without seams keeps s = 0
     }
-    let mut s = solve6(a, b);
-    let mean = s.iter().sum::<f64>() / 6.0;
+    // The system is SPD after the gauge row.
+    let mut s = super::linalg::solve_dense(a, b);
+    let mean = s.iter().sum::<f64>() / n as f64;
     s.iter_mut().for_each(|x| *x -= mean);
     s
 }
@@ -87,22 +102,34 @@ fn median(v: &mut [f64]) -> f64 {
 
 /// The six λ_c from seam pairs, geometric mean 1.
 pub fn fit_scales(pairs: &[SeamPair]) -> [f32; 6] {
-    if pairs.is_empty() {
-        return [1.0; 6];
+    let weighted: Vec<WeightedPair> = pairs.iter().map(WeightedPair::from).collect();
+    let s = fit_scales_weighted(&weighted, 6);
+    std::array::from_fn(|c| s[c])
+}
+
+/// The λ of `n` faces (several cubemaps' faces together) from weighted pairs, geometric mean 1:
+/// seeded with one equation per face pair (its median ratio, weighted by its total weight), then
+/// iteratively reweighted with a Cauchy weight on the MAD scale. Faces that no pair reaches keep
+/// λ = 1 relative to the gauge.
+pub fn fit_scales_weighted(pairs: &[WeightedPair], n: usize) -> Vec<f32> {
+    if pairs.is_empty() || n == 0 {
+        return vec![1.0; n];
     }
+    let pairs: Vec<&WeightedPair> = pairs.iter().filter(|p| (p.a as usize) < n && (p.b as usize) < n).collect();
     // Start: one equation per seam (face pair) with its median ratio, weighted by its count.
-    let mut per_seam: std::collections::BTreeMap<(u8, u8), Vec<f64>> = Default::default();
-    for p in pairs {
+    let mut per_seam: std::collections::BTreeMap<(u8, u8), (Vec<f64>, f64)> = Default::default();
+    for p in &pairs {
         let (key, r) = if p.a < p.b { ((p.a, p.b), p.log_ratio as f64) } else { ((p.b, p.a), -p.log_ratio as f64) };
-        per_seam.entry(key).or_default().push(r);
+        let e = per_seam.entry(key).or_default();
+        e.0.push(r);
+        e.1 += p.weight as f64;
     }
-    let seeds: Vec<(u8, u8, f64, f64)> =
-        per_seam.iter_mut().map(|(&(a, b), rs)| (a, b, median(rs), rs.len() as f64)).collect();
-    let mut s = weighted_solve(&seeds);
+    let seeds: Vec<(u8, u8, f64, f64)> = per_seam.iter_mut().map(|(&(a, b), (rs, w))| (a, b, median(rs), *w)).collect();
+    let mut s = weighted_solve(&seeds, n);
 
     // IRLS with Cauchy weights on all pairs.
     for _ in 0..30 {
-        let residual = |p: &SeamPair| s[p.a as usize] - s[p.b as usize] + p.log_ratio as f64;
+        let residual = |p: &WeightedPair| s[p.a as usize] - s[p.b as usize] + p.log_ratio as f64;
         let mut abs_res: Vec<f64> = pairs.iter().map(|p| residual(p).abs()).collect();
         let mad = median(&mut abs_res);
         let c = (2.385 * 1.4826 * mad).max(0.005);
@@ -110,17 +137,17 @@ pub fn fit_scales(pairs: &[SeamPair]) -> [f32; 6] {
             .iter()
             .map(|p| {
                 let e = residual(p) / c;
-                (p.a, p.b, p.log_ratio as f64, 1.0 / (1.0 + e * e))
+                (p.a, p.b, p.log_ratio as f64, p.weight as f64 / (1.0 + e * e))
             })
             .collect();
-        let next = weighted_solve(&weighted);
+        let next = weighted_solve(&weighted, n);
         let change = next.iter().zip(&s).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
         s = next;
         if change < 1e-7 {
             break;
         }
     }
-    s.map(|x| x.exp() as f32)
+    s.iter().map(|x| x.exp() as f32).collect()
 }
 
 /// Rescales λ so that the floor seen by the down face (−y) lies `camera_height_m` below the

@@ -35,6 +35,7 @@ pub mod loss;
 mod par;
 pub mod prepare;
 pub mod solver;
+pub mod views;
 
 use glam::Vec3;
 use serde::Serialize;
@@ -163,6 +164,10 @@ pub struct RefineParams {
     /// Optional camera height above the floor (metres) to anchor the gauge instead of
     /// geometric-mean λ = 1.
     pub camera_height_m: Option<f32>,
+    /// Number of cubemaps (1 ..= 3, issue 15): 1 is the paper's; 2 adds one turned 45° about
+    /// the vertical, 3 one tilted as well ([`crate::geometry::CubeView::set`]). Each costs one
+    /// more model pass per face.
+    pub views: usize,
 }
 
 impl Default for RefineParams {
@@ -188,6 +193,7 @@ impl Default for RefineParams {
             scale_lr: 0.002,
             adam: [0.9, 0.999, 1e-8],
             camera_height_m: None,
+            views: 1,
         }
     }
 }
@@ -238,6 +244,9 @@ impl RefineParams {
         }
         if self.lr_slots.is_empty() || self.lr_slots.contains(&0) {
             return bad("lr_slots", self.lr_slots.len() as f64, "must be a non-empty list of positive lengths");
+        }
+        if !(1..=crate::geometry::MAX_VIEWS).contains(&self.views) {
+            return bad("views", self.views as f64, "must be 1, 2 or 3");
         }
         if let Some(h) = self.camera_height_m {
             if !(h > 0.0 && h.is_finite()) {
@@ -367,8 +376,11 @@ pub struct RefineResult {
     /// `rpg360` without model normals: the median |Δ ln r| where faces meet before the seam
     /// blend ([`blend::seam_blend`]) that the solver starts from; `None` otherwise.
     pub seam_mismatch_before_blend: Option<f32>,
-    /// Face index per pixel.
+    /// Face index per pixel (of view 0, with several views).
     pub face_index: Image<u8>,
+    /// With several cubemaps (issue 15): the joint λ of every view's faces that the views were
+    /// fused with, view 0 first; empty for one view. The fused map's own λ then start at 1.
+    pub view_scales: Vec<[f32; 6]>,
     /// λ_c after seam alignment (1 for `naive`).
     pub scales_aligned: [f32; 6],
     /// λ_c after the optimisation (equal to `scales_aligned` unless `rpg360`).
@@ -394,19 +406,47 @@ pub async fn refine_with<S: Solver, P: ProgressSink + ?Sized>(
     params: &RefineParams,
     progress: &mut P,
 ) -> Result<RefineResult, SolveError> {
+    refine_views_with(solver, rgb, &[views::ViewFaces::front(preds)], method, params, progress).await
+}
+
+/// [`refine_with`] for one or several cubemaps (issue 15, [`views`]): `views` holds
+/// `params.views` views, view 0 the paper's cubemap.
+pub async fn refine_views_with<S: Solver, P: ProgressSink + ?Sized>(
+    solver: &S,
+    rgb: &Image<[f32; 3]>,
+    views: &[views::ViewFaces<'_>],
+    method: Method,
+    params: &RefineParams,
+    progress: &mut P,
+) -> Result<RefineResult, SolveError> {
     let start = web_time::Instant::now();
     if progress.report(Stage::Prepare).await.is_break() {
         return Err(SolveError::Cancelled);
     }
-    let depth_only = match (method, &preds.normals_cam) {
-        (Method::Rpg360, None) => Some(depth_only_start(preds)?),
-        _ => None,
+    params.validate()?;
+    if views.len() != params.views {
+        return Err(SolveError::BadParameter {
+            name: "views",
+            value: params.views as f64,
+            why: "does not match the number of cubemaps of face predictions given",
+        });
+    }
+    let without_normals = views.iter().any(|v| v.faces.normals_cam.is_none());
+    let depth_only: Vec<DepthOnlyStart> = if method == Method::Rpg360 && without_normals {
+        views.iter().map(|v| depth_only_start(v.faces)).collect::<Result<_, _>>()?
+    } else {
+        Vec::new()
     };
-    let (preds, face_affine, seam_mismatch_before_blend) = match &depth_only {
-        Some(d) => (&d.faces, d.face_affine, Some(d.seam_mismatch_before_blend)),
-        None => (preds, None, None),
+    let started: Vec<views::ViewFaces> = if depth_only.is_empty() {
+        views.to_vec()
+    } else {
+        views.iter().zip(&depth_only).map(|(v, d)| views::ViewFaces { view: v.view, faces: &d.faces }).collect()
     };
-    let mut prepared = prepare::prepare(rgb, preds, params, method)?;
+    let (face_affine, seam_mismatch_before_blend) = match depth_only.first() {
+        Some(d) => (d.face_affine, Some(d.seam_mismatch_before_blend)),
+        None => (None, None),
+    };
+    let (mut prepared, view_scales) = prepare::prepare_views(rgb, &started, params, method)?;
     let full = &prepared.levels[prepared.levels.len() - 1];
     let (w, h) = (full.grid.width(), full.grid.height());
     if progress.report(Stage::Align).await.is_break() {
@@ -415,8 +455,13 @@ pub async fn refine_with<S: Solver, P: ProgressSink + ?Sized>(
     let scales_aligned = match method {
         Method::Naive => [1.0; 6],
         Method::Seam | Method::Rpg360 => {
-            let pairs = align::seam_pairs(&full.depth_bar, &full.face, &full.valid, w, h);
-            let mut s = align::fit_scales(&pairs);
+            // Several views are fused after their joint alignment: the fused map starts at λ = 1.
+            let mut s = if view_scales.is_empty() {
+                let pairs = align::seam_pairs(&full.depth_bar, &full.face, &full.valid, w, h);
+                align::fit_scales(&pairs)
+            } else {
+                [1.0; 6]
+            };
             if let Some(cam_h) = params.camera_height_m {
                 align::anchor_to_camera_height(&mut s, cam_h, &full.depth_bar, &full.dirs, &full.face, &full.valid);
             }
@@ -456,6 +501,7 @@ pub async fn refine_with<S: Solver, P: ProgressSink + ?Sized>(
         confidence: Image { width: w, height: h, pixels: full.confidence.clone() },
         merged_depth_m: Image { width: w, height: h, pixels: full.depth_bar.clone() },
         face_index: Image { width: w, height: h, pixels: full.face.clone() },
+        view_scales,
         face_affine,
         seam_mismatch_before_blend,
         scales_aligned,

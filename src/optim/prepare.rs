@@ -7,12 +7,13 @@
 
 use glam::Vec3;
 
-use crate::geometry::{face_size_of, CubeFace, ErpFaceMap, ErpGrid, FaceSet, Image};
+use crate::geometry::{face_size_of, CubeFace, CubeView, ErpFaceMap, ErpGrid, FaceSet, Image};
 
 use super::confidence::{
     confidence, normals_from_erp_depth, normals_from_face_depth, planarity_confidence, plane_fit_normals,
 };
 use super::graph::{grey, GeometryGuide, Graph};
+use super::views::{fuse, joint_scales, MergedView, ViewFaces};
 use super::{FacePredictions, Method, RefineParams, SolveError};
 
 /// Number of pyramid levels.
@@ -206,6 +207,43 @@ pub fn prepare(
     params: &RefineParams,
     method: Method,
 ) -> Result<Prepared, SolveError> {
+    prepare_views(rgb, &[ViewFaces::front(preds)], params, method).map(|(p, _)| p)
+}
+
+/// Sanitised faces of one view, ready to merge.
+struct ViewInput {
+    view: CubeView,
+    depth: FaceSet<f32>,
+    normals: FaceSet<Vec3>,
+    model_normals: bool,
+}
+
+impl ViewInput {
+    fn merge(&self, grid: ErpGrid, face_size: usize) -> Result<MergedView, SolveError> {
+        let map = ErpFaceMap::new_in_view(grid, face_size, self.view)?;
+        let merged = map.merge(&self.depth, Some(&self.normals))?;
+        let depth = merged.radial_depth_m.pixels;
+        Ok(MergedView {
+            valid: depth.iter().map(|d| d.is_finite() && *d > 0.0).collect(),
+            normals: merged.normals_world.map(|n| n.pixels).unwrap_or_else(|| vec![Vec3::ZERO; depth.len()]),
+            face: merged.face_index.pixels,
+            rho: map.rho().to_vec(),
+            depth,
+        })
+    }
+}
+
+/// [`prepare`] for one or several cubemaps (issue 15). With one view this is the paper's merge.
+/// With several, the views are aligned jointly at full resolution and fused at every level
+/// ([`super::views`]); the levels then carry view 0's face index, and the joint λ per view are
+/// returned (empty for one view, whose λ the caller aligns on the seams as before). `naive`
+/// fuses with every λ = 1.
+pub fn prepare_views(
+    rgb: &Image<[f32; 3]>,
+    views: &[ViewFaces],
+    params: &RefineParams,
+    method: Method,
+) -> Result<(Prepared, Vec<[f32; 6]>), SolveError> {
     params.validate()?;
     let full = ErpGrid::new(rgb.width, rgb.height)?;
     if rgb.pixels.len() != full.len() {
@@ -218,54 +256,79 @@ pub fn prepare(
         }
         .into());
     }
-    let face_size = face_size_of(&preds.z_depth_m)?;
-    if let Some(n) = &preds.normals_cam {
-        let nf = face_size_of(n)?;
-        if nf != face_size {
-            return Err(crate::geometry::GeometryError::FaceSizeMismatch {
-                face: 0,
-                width: nf,
-                height: nf,
-                expected: face_size,
-            }
-            .into());
-        }
+    if views.is_empty() || views.len() > crate::geometry::MAX_VIEWS {
+        return Err(crate::geometry::GeometryError::BadViewCount(views.len()).into());
     }
-    let (depth_faces, normal_faces, invalid) = sanitise(preds, CubeFace::new(face_size)?);
-    let total = 6 * face_size * face_size;
-    let in_range = depth_faces
-        .iter()
-        .flat_map(|f| f.pixels.iter())
-        .filter(|&&z| z.is_finite() && z >= params.min_depth_m && z <= params.max_depth_m)
-        .count();
-    if in_range * 100 < total {
-        return Err(SolveError::NoValidDepth {
-            valid: in_range,
-            total,
-            min_m: params.min_depth_m,
-            max_m: params.max_depth_m,
+    let face_size = face_size_of(&views[0].faces.z_depth_m)?;
+    let mut inputs = Vec::with_capacity(views.len());
+    let mut invalid = 0;
+    for (v, view) in views.iter().enumerate() {
+        let preds = view.faces;
+        let this_size = face_size_of(&preds.z_depth_m)?;
+        let sizes = std::iter::once(this_size).chain(preds.normals_cam.as_ref().map(face_size_of).transpose()?);
+        for nf in sizes {
+            if nf != face_size {
+                return Err(crate::geometry::GeometryError::FaceSizeMismatch {
+                    face: 6 * v,
+                    width: nf,
+                    height: nf,
+                    expected: face_size,
+                }
+                .into());
+            }
+        }
+        let (depth_faces, normal_faces, bad) = sanitise(preds, CubeFace::new(face_size)?);
+        let total = 6 * face_size * face_size;
+        let in_range = depth_faces
+            .iter()
+            .flat_map(|f| f.pixels.iter())
+            .filter(|&&z| z.is_finite() && z >= params.min_depth_m && z <= params.max_depth_m)
+            .count();
+        if in_range * 100 < total {
+            return Err(SolveError::NoValidDepth {
+                valid: in_range,
+                total,
+                min_m: params.min_depth_m,
+                max_m: params.max_depth_m,
+            });
+        }
+        invalid += bad;
+        inputs.push(ViewInput {
+            view: view.view,
+            depth: depth_faces,
+            normals: normal_faces,
+            model_normals: preds.normals_cam.is_some(),
         });
     }
+    let model_normals = inputs.iter().all(|v| v.model_normals);
+
+    // Several views: one joint alignment at full resolution, used to fuse every level.
+    let view_scales: Vec<[f32; 6]> = match (inputs.len(), method) {
+        (1, _) => Vec::new(),
+        (n, Method::Naive) => vec![[1.0; 6]; n],
+        _ => {
+            let merged: Vec<MergedView> = inputs.iter().map(|v| v.merge(full, face_size)).collect::<Result<_, _>>()?;
+            joint_scales(&merged, full.width(), full.height())
+        }
+    };
 
     let first = if method == Method::Rpg360 { 0 } else { LEVELS - 1 };
     let mut levels = Vec::new();
     for l in first..LEVELS {
         let grid = level_grid(full, l)?;
         let (w, h) = (grid.width(), grid.height());
-        let map = ErpFaceMap::new(grid, face_size)?;
-        let merged = map.merge(&depth_faces, Some(&normal_faces))?;
-        let mut depth_bar = merged.radial_depth_m.pixels;
-        let valid: Vec<bool> = depth_bar.iter().map(|d| d.is_finite() && *d > 0.0).collect();
+        let mut merged: Vec<MergedView> = inputs.iter().map(|v| v.merge(grid, face_size)).collect::<Result<_, _>>()?;
+        let (mut depth_bar, valid, normals, face) = if merged.len() == 1 {
+            let m = merged.remove(0);
+            (m.depth, m.valid, m.normals, m.face)
+        } else {
+            let (d, valid, n) = fuse(&merged, &view_scales);
+            (d, valid, n, merged.swap_remove(0).face)
+        };
         fill_invalid(&mut depth_bar, &valid, w, h);
         let dirs = grid.dirs();
-        let normal_bar: Vec<Vec3> = merged
-            .normals_world
-            .map(|n| n.pixels)
-            .unwrap_or_default()
-            .into_iter()
-            .zip(&dirs)
-            .map(|(n, s)| if n == Vec3::ZERO { -*s } else { n })
-            .collect();
+        let normal_bar: Vec<Vec3> =
+            normals.into_iter().zip(&dirs).map(|(n, s)| if n == Vec3::ZERO { -*s } else { n }).collect();
         let from_depth = normals_from_erp_depth(&depth_bar, &dirs, w, h);
         let conf = confidence(
             &normal_bar,
@@ -286,12 +349,12 @@ pub fn prepare(
             normal_bar,
             confidence: conf,
             confidence_sum,
-            face: merged.face_index.pixels,
+            face,
             grey: grey(&downsample_rgb(rgb, w, h)),
             noise_rel: None,
         });
     }
-    Ok(Prepared { levels, invalid_face_pixels: invalid, face_size, model_normals: preds.normals_cam.is_some() })
+    Ok((Prepared { levels, invalid_face_pixels: invalid, face_size, model_normals }, view_scales))
 }
 
 /// Plane-fit window radius per level for depth-only faces, coarsest first (5×5 everywhere: a

@@ -11,10 +11,12 @@ use wasm_bindgen::prelude::*;
 use wasm_bindgen::JsCast;
 
 use crate::backend::{BackendChoice, SolverBackend};
+use crate::geometry::CubeView;
 use crate::geometry::ErpGrid;
 use crate::io::Panorama;
 use crate::optim::affine::{faces_to_metric, FaceKind};
-use crate::optim::{refine_with, FacePredictions, Method, RefineParams};
+use crate::optim::views::ViewFaces;
+use crate::optim::{refine_views_with, FacePredictions, Method, RefineParams};
 use crate::progress::{ProgressSink, Stage};
 
 use super::errors::{bad_option, check_keys, coded, lib_err};
@@ -33,6 +35,8 @@ struct Options {
     max_pixels: usize,
     working_width: usize,
     face_kind: Option<FaceKind>,
+    /// `options.views` when given (`params.views` holds it or the default).
+    views: Option<usize>,
 }
 
 fn parse_options(options: &JsValue) -> Result<Options, JsValue> {
@@ -64,6 +68,7 @@ fn parse_options(options: &JsValue) -> Result<Options, JsValue> {
         max_pixels: checked.max_pixels,
         working_width: checked.working_width,
         face_kind: checked.face_kind,
+        views: checked.views,
     })
 }
 
@@ -280,13 +285,33 @@ pub async fn refine_faces_with(
         return Err(sink.stop_error(cancelled()));
     }
     let pano = panorama_from_js(&image, opts.max_pixels, opts.working_width)?;
-    let FacePredictions { z_depth_m, normals_cam, .. } =
-        predictions_from_js("refineFacesWith", &depth_faces, normal_faces.as_deref())?;
+    // Without options.views, as many views as faces given (6 per view).
+    let n = opts.views.unwrap_or_else(|| (depth_faces.len() / 6).max(1));
+    let cube_views = CubeView::set(n).map_err(|e| bad_option(format!("refineFacesWith: {e}")))?;
+    let mut opts = opts;
+    opts.params.views = n;
+    if depth_faces.len() != 6 * n || normal_faces.as_ref().is_some_and(|f| f.len() != 6 * n) {
+        return Err(bad_option(format!(
+            "refineFacesWith: views = {n} needs {} depth faces (6 per view, view 0 first){}, got {}",
+            6 * n,
+            if normal_faces.is_some() { " and as many normal faces" } else { "" },
+            depth_faces.len()
+        )));
+    }
     let kind = opts.face_kind.unwrap_or(FaceKind::Metric);
-    let (z_depth_m, fit) = faces_to_metric(z_depth_m, kind, opts.params.camera_height_m).map_err(lib_err)?;
-    let preds = FacePredictions { z_depth_m, normals_cam, per_face_affine: fit.is_some() };
+    let mut views = Vec::with_capacity(n);
+    for v in 0..n {
+        let what = if n > 1 { format!("refineFacesWith (view {v})") } else { "refineFacesWith".to_string() };
+        let range = 6 * v..6 * v + 6;
+        let FacePredictions { z_depth_m, normals_cam, .. } =
+            predictions_from_js(&what, &depth_faces[range.clone()], normal_faces.as_deref().map(|f| &f[range]))?;
+        let (z_depth_m, fit) = faces_to_metric(z_depth_m, kind, opts.params.camera_height_m).map_err(lib_err)?;
+        views.push(FacePredictions { z_depth_m, normals_cam, per_face_affine: fit.is_some() });
+    }
+    let view_faces: Vec<ViewFaces> =
+        cube_views.iter().zip(&views).map(|(view, faces)| ViewFaces { view: *view, faces }).collect();
     let backend = open_backend(opts.method, opts.backend).await?;
-    let r = match refine_with(&backend, &pano.working, &preds, opts.method, &opts.params, &mut sink).await {
+    let r = match refine_views_with(&backend, &pano.working, &view_faces, opts.method, &opts.params, &mut sink).await {
         Ok(r) => r,
         Err(e) => {
             let e = lib_err(e);

@@ -404,7 +404,7 @@ async function runMode(mode) {
     check(['decode', 'split', 'inference', 'prepare', 'align', 'solve', 'total'].every((k) => Number.isFinite(t[k]) && t[k] >= 0), 'timings() has every stage');
     const pr = res.progress;
     check(['decode', 'split', 'inference', 'prepare', 'align', 'solve'].every((k) => pr[k]?.calls > 0), 'progress reported for every stage', Object.keys(pr).join(','));
-    check(pr.inference.done === 6 && pr.inference.total === 6, 'inference progress counts 6 faces', JSON.stringify(pr.inference));
+    check(pr.inference.done === 12 && pr.inference.total === 12, 'inference progress counts 12 faces (two cubemaps, the default)', JSON.stringify(pr.inference));
     check(pr.solve.levels.length >= 2 && pr.solve.total > 0, 'solve progress per level with its iteration count', JSON.stringify(pr.solve));
     const want = figures.iterations.split(',').map(Number);
     check(pr.solve.total === want[want.length - 1] && pr.solve.done === pr.solve.total, 'the last level ran its iterations (as set on the page)', JSON.stringify(pr.solve));
@@ -573,6 +573,13 @@ async function runMode(mode) {
       const h = png.header(full);
       check(h.width === 6000 && h.height === 3000 && h.bitDepth === 16, 'the full-size depth PNG16 is 6000×3000, 16-bit', JSON.stringify(h));
       await page.selectOption('#working-width', '1536');
+      // ---- one cubemap (issue 15; two are the default): six model passes, one result
+      await page.selectOption('#views', '1');
+      const one = await timedRun(page, 'pano512.png', pano512);
+      const inferenceText = await page.locator('#stages li[data-stage="inference"]').textContent();
+      check(one.res.width === 512 && inferenceText.includes('6 of 6'), `the page's "Cubemaps: 1" runs the model on 6 faces and gives a result (${one.ms} ms)`, inferenceText);
+      figures.views1Ms = one.ms;
+      await page.selectOption('#views', '2');
       await page.fill('#iterations', iterationsBefore);
     }
 

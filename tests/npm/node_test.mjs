@@ -414,6 +414,23 @@ checkResult(refinedOpt, 'refineFaces(rpg360)', { width: 256, method: 'rpg360' })
 assert.ok(toPLY(refinedOpt).length > 1000);
 ok('refineFaces(rpg360) with solver params, and its export');
 await rejects(refineFaces(room, cube.slice(0, 5)), 'BAD_OPTION', 'refineFaces with 5 faces');
+// Two cubemaps (issue 15): 12 faces, view 0 first. A sphere of radius 2 m looks the same from any
+// cubemap (z = 2/ρ), so both views fuse to 2 m everywhere.
+const sphereFace = Float32Array.from({ length: F * F }, (_, k) => {
+  const [x, y] = [((k % F) + 0.5 - F / 2) / (F / 2), (Math.floor(k / F) + 0.5 - F / 2) / (F / 2)];
+  return 2 / Math.hypot(x, y, 1);
+});
+const sphere = Array.from({ length: 12 }, () => sphereFace);
+const fused = await refineFaces(room, sphere, undefined, { method: 'seam' });
+const worst = fused.depth.reduce((a, d) => Math.max(a, Math.abs(d - 2)), 0);
+assert.ok(worst < 0.02, `two views of a 2 m sphere fuse to 2 m (worst ${worst})`);
+const fusedExplicit = await refineFaces(room, sphere, undefined, { method: 'naive', views: 2 });
+assert.equal(fusedExplicit.width, 256);
+fused.free(); fusedExplicit.free();
+await rejects(refineFaces(room, sphere, undefined, { views: 1 }), 'BAD_OPTION', 'refineFaces with 12 faces but views: 1');
+await rejects(refineFaces(room, cube, undefined, { views: 2 }), 'BAD_OPTION', 'refineFaces with 6 faces but views: 2');
+await rejects(refineFaces(room, cube, undefined, { views: 4 }), 'BAD_OPTION', 'refineFaces with views: 4');
+ok(`refineFaces with two cubemaps (12 faces) fuses them (worst |d − 2 m| ${worst.toFixed(4)}); wrong face counts and views: 4 are BAD_OPTION`);
 await refusesKey('refineFaces', (onProgress) => refineFaces(room, cube, undefined, { onProgress, methd: 'naive' }), 'methd', { known: REFINE_KEYS, near: 'method' });
 await refusesKey('refineFaces', (onProgress) => refineFaces(room, cube, undefined, { onProgress, facts: { inputMultiple: 32 } }), 'facts', { known: REFINE_KEYS });
 await refusesKey('refineFaces', (onProgress) => refineFaces(room, cube, undefined, { onProgress, model: modelBytes }), 'model', { known: REFINE_KEYS });
