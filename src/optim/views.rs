@@ -13,8 +13,10 @@
 //!    cos^[`CENTRE_WEIGHT_POWER`] of the angle from its face's optical axis (where the model is
 //!    best; the weight falls smoothly to the face edges, so no view's seam survives as a step).
 //!    The optimisation then runs unchanged (CPU or GPU) on the fused D̄, n̄, with λ starting at 1
-//!    on view 0's faces. Fusing inside the optimisation (one data term per view) was measured
-//!    against this in `cargo bench --bench yaw_consistency` and `--bench refine` (README).
+//!    on view 0's faces. Not inside the optimisation as one L1 data term per view: two weighted
+//!    L1 terms are minimised per pixel by the view with the larger weight, so the data term would
+//!    switch views abruptly where their weights cross, a new seam on every face (README,
+//!    "Several cubemaps"; that variant was not built to be measured).
 
 use glam::Vec3;
 

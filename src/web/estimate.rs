@@ -292,9 +292,9 @@ pub async fn refine_faces_with(
     opts.params.views = n;
     if depth_faces.len() != 6 * n || normal_faces.as_ref().is_some_and(|f| f.len() != 6 * n) {
         return Err(bad_option(format!(
-            "refineFacesWith: views = {n} needs {} depth faces (6 per view, view 0 first){}, got {}",
+            "refineFacesWith with views = {n} needs exactly {} faces (6 per view, view 0 first, each +x, −x, +y, −y, +z, −z){}, got {}",
             6 * n,
-            if normal_faces.is_some() { " and as many normal faces" } else { "" },
+            if normal_faces.is_some() { " of depth and as many of normals" } else { "" },
             depth_faces.len()
         )));
     }
