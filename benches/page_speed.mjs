@@ -28,6 +28,7 @@ try {
   await page.goto(args.url);
   await page.waitForFunction(() => document.body.dataset.state === 'idle', null, { timeout: 120_000 });
   engineText = await page.locator('#engine').textContent();
+  await page.selectOption('#views', '1'); // one cubemap, as the native and Node figures (issue 14)
   await page.setInputFiles('#model-input', { name: 'model.onnx', mimeType: 'application/octet-stream', buffer: fs.readFileSync(args.model) });
   for (let i = 0; i < runs; i++) {
     const before = await page.evaluate(() => window.rpg360Result?.runId ?? 0);

@@ -43,7 +43,7 @@ median() { sort -g | awk '{a[NR]=$1} END {print a[int((NR+1)/2)]}'; }
 # native: total, inference, prepare + levels from run.json / loss.json
 : > "$work/native"
 for i in $(seq "$runs"); do
-  "$bin" run --image "$work/pano.png" --model-id fastdepth --backend cpu --working-width 1024 --out "$work/native$i" >/dev/null 2>&1
+  "$bin" run --image "$work/pano.png" --model-id fastdepth --backend cpu --working-width 1024 --views 1 --out "$work/native$i" >/dev/null 2>&1
   python3 - "$work/native$i" >> "$work/native" <<'PY'
 import json, sys
 r = json.load(open(sys.argv[1] + '/run.json')); l = json.load(open(sys.argv[1] + '/loss.json'))
@@ -73,7 +73,7 @@ rows = [
     ('page, not isolated (single-threaded wasm)', ps['wall'], ps['inference'], solve(ps)),
     ('Node (single-threaded wasm)', nd['wall'], nd['inference'], solve(nd)),
 ]
-print(f'1024×512, FastDepth (6 faces of 256²), full schedule; median of {runs} runs; {cores} cores\n')
+print(f'1024×512, FastDepth (6 faces of 256², one cubemap: views 1 on every path), full schedule; median of {runs} runs; {cores} cores\n')
 print('| path | total s | × native | model ms / face | × native | solve s | × native |')
 print('|---|---|---|---|---|---|---|')
 for name, t, inf, s in rows:

@@ -34,7 +34,8 @@ const initS = (performance.now() - t0) / 1000;
 const pano = new Uint8Array(fs.readFileSync(image));
 const model = new Uint8Array(fs.readFileSync(modelPath));
 const width = opt('--width', null);
-const options = { backend: 'cpu', method: 'rpg360' };
+// One cubemap unless --views says otherwise (issue 14's figures are for the paper's cubemap).
+const options = { backend: 'cpu', method: 'rpg360', views: Number(opt('--views', '1')) };
 if (width) options.maxPixels = Number(width) * Number(width) / 2;
 
 const stages = {};

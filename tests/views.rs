@@ -78,6 +78,9 @@ fn exact_faces_of_every_view_fuse_back_to_the_truth() {
         assert_eq!(r.view_scales.len(), if views > 1 { views } else { 0 });
         let m = evaluate_depth(&r.radial_depth_m, &gt.radial_depth_m, &EvalOptions::default()).unwrap();
         assert!(m.abs_rel < 0.01, "views {views}: AbsRel {} after the seam/joint alignment of exact faces", m.abs_rel);
+        // "Before alignment" is view 0's merge with its face errors still in (the page shows it).
+        let before = evaluate_depth(&r.merged_depth_m, &gt.radial_depth_m, &EvalOptions::default()).unwrap();
+        assert!(before.abs_rel > 0.03, "views {views}: merged_depth_m AbsRel {} (already aligned?)", before.abs_rel);
     }
 }
 

@@ -367,7 +367,8 @@ pub struct RefineResult {
     pub confidence: Image<f32>,
     /// Merged input depth D̄ (radial metres, before any scale; after the per-face affine
     /// correction when `face_affine` is set, and after the seam blend when
-    /// `seam_mismatch_before_blend` is).
+    /// `seam_mismatch_before_blend` is). With several views: view 0's faces merged alone, before
+    /// any scale (the fused map is already aligned).
     pub merged_depth_m: Image<f32>,
     /// `rpg360` on metric faces without model normals: the per-face correction z ↦ α_c·z + β_c
     /// (β in metres) from the seams that it starts from ([`affine::metric_faces_affine`]); `None`
@@ -494,12 +495,17 @@ pub async fn refine_views_with<S: Solver, P: ProgressSink + ?Sized>(
         (prepared, depth, normals, scales_aligned, Vec::new(), Backend::Cpu, why, prepare_seconds)
     };
     let full = &prepared.levels[prepared.levels.len() - 1];
+    let merged_depth = if view_scales.is_empty() {
+        full.depth_bar.clone()
+    } else {
+        prepare::view0_merged_depth(rgb, &started[0], params)?
+    };
     Ok(RefineResult {
         method,
         radial_depth_m: Image { width: w, height: h, pixels: depth },
         normals_world: Image { width: w, height: h, pixels: normals },
         confidence: Image { width: w, height: h, pixels: full.confidence.clone() },
-        merged_depth_m: Image { width: w, height: h, pixels: full.depth_bar.clone() },
+        merged_depth_m: Image { width: w, height: h, pixels: merged_depth },
         face_index: Image { width: w, height: h, pixels: full.face.clone() },
         view_scales,
         face_affine,

@@ -357,6 +357,25 @@ pub fn prepare_views(
     Ok((Prepared { levels, invalid_face_pixels: invalid, face_size, model_normals }, view_scales))
 }
 
+/// View 0's faces merged alone at full resolution with every λ = 1 (invalid pixels filled): what
+/// [`super::RefineResult::merged_depth_m`] shows as "before alignment" when several views were
+/// fused (the fused D̄ is already aligned).
+pub fn view0_merged_depth(
+    rgb: &Image<[f32; 3]>,
+    view: &ViewFaces,
+    params: &RefineParams,
+) -> Result<Vec<f32>, SolveError> {
+    let full = ErpGrid::new(rgb.width, rgb.height)?;
+    let face_size = face_size_of(&view.faces.z_depth_m)?;
+    let (depth, normals, _) = sanitise(view.faces, CubeFace::new(face_size)?);
+    let input = ViewInput { view: view.view, depth, normals, model_normals: false };
+    let m = input.merge(full, face_size)?;
+    let mut depth = m.depth;
+    fill_invalid(&mut depth, &m.valid, full.width(), full.height());
+    depth.iter_mut().for_each(|d| *d = d.clamp(params.min_depth_m, params.max_depth_m.max(params.min_depth_m)));
+    Ok(depth)
+}
+
 /// Plane-fit window radius per level for depth-only faces, coarsest first (5×5 everywhere: a
 /// coarse level's pixel already spans several full-resolution ones).
 const PLANE_FIT_RADIUS: usize = 2;
