@@ -423,7 +423,9 @@ fn output_of(r: crate::optim::RefineResult, pano: Panorama, timings: Vec<(&'stat
     RefineOutput {
         method: r.method.to_string(),
         confidence: r.confidence.pixels,
-        scales_aligned: r.scales_aligned,
+        // With several views the fused map starts at λ = 1: the "aligned" view is view 0's own
+        // merge under its joint λ (issue 15).
+        scales_aligned: r.view_scales.first().copied().unwrap_or(r.scales_aligned),
         scales_final: r.scales_final,
         backend: r.backend.to_string(),
         backend_reason: r.backend_reason,
