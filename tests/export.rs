@@ -65,6 +65,19 @@ fn glb_parses_drops_discontinuities_and_keeps_the_right_side() {
     let indices: Vec<u32> = reader.read_indices().unwrap().into_u32().collect();
     assert_eq!(positions.len(), 129 * 64, "one vertex per pixel plus the closing seam column");
     assert_eq!(uvs.len(), positions.len());
+    // The seam column is column 0 again (the same point) one turn on in u: the sphere is closed,
+    // with no sliver open between the last column and the first.
+    for r in 0..64 {
+        let (first, seam) = (r * 129, r * 129 + 128);
+        let gap = (Vec3::from(positions[first]) - Vec3::from(positions[seam])).length();
+        assert!(gap < 1e-4, "row {r}: the seam vertex is {gap} m from column 0's");
+        assert!(
+            (uvs[seam][0] - uvs[first][0] - 1.0).abs() < 1e-6,
+            "row {r}: seam u {:?} vs {:?}",
+            uvs[seam],
+            uvs[first]
+        );
+    }
     let full = 2 * 128 * 63;
     let tris = indices.len() / 3;
     assert!(tris < full && tris > full - 200, "{tris} of {full}: only triangles across the 1 m / 3 m edge are dropped");

@@ -318,7 +318,7 @@ pub fn scene_glb(depth_m: &Image<f32>, panorama_png: &[u8], opts: &MeshOptions) 
     let cols = grid.width() / step;
     let rows = grid.height() / step;
     let (w, h) = (grid.width(), grid.height());
-    // Vertex (r, c) for c in 0..=cols: column `cols` repeats column 0 with u = 1 (texture seam).
+    // Vertex (r, c) for c in 0..=cols: column `cols` repeats column 0 with u + 1 (texture seam).
     let mut positions: Vec<f32> = Vec::with_capacity((cols + 1) * rows * 3);
     let mut uvs: Vec<f32> = Vec::with_capacity((cols + 1) * rows * 2);
     let mut depth_at = Vec::with_capacity((cols + 1) * rows);
@@ -328,7 +328,9 @@ pub fn scene_glb(depth_m: &Image<f32>, panorama_png: &[u8], opts: &MeshOptions) 
             let (u, v) = ((c % cols) * step + step / 2, r * step + step / 2);
             let (u, v) = (u.min(w - 1), v.min(h - 1));
             let d = *depth_m.at(u, v);
-            let x = if c == cols { w as f64 } else { u as f64 + 0.5 };
+            // Column `cols` is column 0 one turn on (x + W; the sampler repeats in u), so the
+            // last cell closes the sphere across the seam without a half-pixel gap.
+            let x = if c == cols { w as f64 + u as f64 + 0.5 } else { u as f64 + 0.5 };
             let s = crate::geometry::dir_from_erp_xy(x, v as f64 + 0.5, w, h);
             let p = point_in_export(s * if valid(d) { d } else { 0.0 });
             min = min.min(p);
