@@ -195,6 +195,54 @@ fn batch_runs_a_folder_resumably_and_in_shards() {
     assert!(String::from_utf8_lossy(&o.stderr).contains("no .png, .jpg or .jpeg panoramas"));
 }
 
+/// `rpg360 batch` killed (SIGKILL, as a crash or a closed laptop) in the middle of a folder:
+/// the rerun skips what finished before the kill, redoes the item it was in, finishes the rest,
+/// and still lists the bad file.
+#[test]
+fn batch_resumes_after_a_kill() {
+    let assets = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/assets/panoramas");
+    let dir = tmp("batch-kill");
+    let input = dir.join("in");
+    std::fs::create_dir_all(&input).unwrap();
+    for name in ["a.png", "b.png", "c.png"] {
+        std::fs::copy(assets.join("da2_a3.png"), input.join(name)).unwrap();
+    }
+    std::fs::write(input.join("0-broken.png"), b"\x89PNG\r\n\x1a\n but nothing else").unwrap();
+    let out = dir.join("out");
+    let args = ["batch", "--in", s(&input), "--out", s(&out), "--face-size", "64", "--iterations", "300,150,30"];
+    let mut child = bin().args(args).stderr(std::process::Stdio::null()).spawn().unwrap();
+    let t0 = std::time::Instant::now();
+    while !out.join("a.png/done.json").exists() {
+        assert!(t0.elapsed().as_secs() < 300, "the first item did not finish");
+        if let Some(status) = child.try_wait().unwrap() {
+            panic!("batch ended ({status}) before it could be killed");
+        }
+        std::thread::sleep(std::time::Duration::from_millis(10));
+    }
+    child.kill().unwrap();
+    child.wait().unwrap();
+    let finished_before_kill: Vec<bool> =
+        ["b.png", "c.png"].iter().map(|n| out.join(n).join("done.json").exists()).collect();
+    assert!(!finished_before_kill[1], "the kill came too late to test anything");
+
+    let o = bin().args(args).output().unwrap();
+    let e = String::from_utf8_lossy(&o.stderr);
+    assert!(!o.status.success() && !e.contains("panicked"), "exit 1 for the bad file: {e}");
+    assert!(e.contains("a.png: already finished, skipped"), "{e}");
+    assert!(e.contains("c.png: done"), "{e}");
+    let summary: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(out.join("batch-summary.json")).unwrap()).unwrap();
+    assert_eq!(summary["finished"], true);
+    assert_eq!(summary["failed"], 1);
+    assert_eq!(summary["failures"][0]["file"], "0-broken.png");
+    assert_eq!(summary["done"].as_u64().unwrap() + summary["skipped"].as_u64().unwrap(), 3);
+    for name in ["a.png", "b.png", "c.png"] {
+        assert!(out.join(name).join("done.json").exists() && out.join(name).join("depth16.png").exists(), "{name}");
+        assert!(!out.join(format!(".{name}.partial")).exists(), "{name}: a partial folder is left");
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
 /// A camera-size JPEG (the bundled panorama upscaled to 7680×3840 with grain) runs at the working
 /// width; the GLB keeps the full-resolution colour as its texture, and depth16_full.png is the
 /// depth at the input size, consistent with the working depth.
