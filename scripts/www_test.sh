@@ -4,7 +4,9 @@
 # the point maths), then builds the site (scripts/www_build.sh), serves it on a free
 # localhost port (cross-origin isolated: the threaded engine), runs tests/e2e/run.mjs in headless
 # Chromium twice (with --enable-unsafe-webgpu, and without it: the CPU path), then once against a
-# second server without COOP/COEP (the single-threaded engine), stops the servers. Screenshots, exports and summary.json land in
+# second server without COOP/COEP (the single-threaded engine), then tests/e2e/tour.mjs (the tour
+# queue across a reload, its zip, the mesh view, stereo views, WebXR's entry), stops the servers.
+# Screenshots, exports and summary.json land in
 # target/e2e/. Installs Chromium (apt) and playwright-core (npm, tests/e2e/node_modules) if missing.
 #   bash scripts/www_test.sh [--mode webgpu|cpu|both]
 set -euo pipefail
@@ -58,5 +60,8 @@ log "serving target/www-site at $url (cross-origin isolated) and $plain_url (not
 
 rc=0
 (cd tests/e2e && node run.mjs --url "$url" --plain-url "$plain_url" --site ../../target/www-site --out "../../$out" --mode "$mode") || rc=$?
+# The tour (queue, reload, resume, export zip), the mesh view, the stereo views and WebXR's entry.
+log "tour, mesh, stereo and WebXR (tests/e2e/tour.mjs)"
+(cd tests/e2e && node tour.mjs --url "$url" --site ../../target/www-site --out "../../$out/tour") || rc=$?
 log "done in $(( $(date +%s) - start )) s (rc $rc); screenshots and exports in $out/"
 exit $rc

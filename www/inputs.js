@@ -21,12 +21,24 @@ function numbers(text, count, what, test = Number.isFinite) {
   return a;
 }
 
+/** Every file under a dropped FileSystemEntry (folders read recursively, in batches). */
+async function filesOfEntry(entry) {
+  if (entry.isFile) return [await new Promise((resolve, reject) => entry.file(resolve, reject))];
+  const reader = entry.createReader();
+  const out = [];
+  for (;;) {
+    const batch = await new Promise((resolve, reject) => reader.readEntries(resolve, reject));
+    if (!batch.length) return out;
+    for (const e of batch) out.push(...(await filesOfEntry(e)));
+  }
+}
+
 export function setupInputs(store, status) {
   const $ = (id) => document.getElementById(id);
   const el = {
     drop: $('drop'), pano: $('pano-input'), sample: $('sample'), panoName: $('pano-name'),
     model: $('model-input'), modelName: $('model-name'), method: $('method'), backend: $('backend'), workingWidth: $('working-width'), views: $('views'), iterations: $('iterations'),
-    depthRange: $('depth-range'),
+    depthRange: $('depth-range'), folder: $('folder-input'),
   };
 
   function setPanorama(name, bytes) {
@@ -43,13 +55,16 @@ export function setupInputs(store, status) {
   }
 
   async function takeFiles(files) {
-    let pano = null;
+    const panos = [];
     for (const f of files) {
       try {
         if (isModelName(f.name)) setModelFile(f.name, await readFile(f));
-        else pano = f;
+        else panos.push(f);
       } catch (e) { status.show(e.message, e.code); }
     }
+    // Several panoramas (or a folder) make a tour: queued, stored, run one after another.
+    if (panos.length > 1) { store.emit('tour-add', panos); return; }
+    const pano = panos[0];
     if (pano) {
       try { setPanorama(pano.name, await readFile(pano)); } catch (e) { status.show(e.message, e.code); status.state = 'error'; }
     }
@@ -64,7 +79,23 @@ export function setupInputs(store, status) {
   });
   for (const t of ['dragenter', 'dragover']) el.drop.addEventListener(t, (e) => { e.preventDefault(); el.drop.classList.add('over'); });
   for (const t of ['dragleave', 'drop']) el.drop.addEventListener(t, () => el.drop.classList.remove('over'));
-  el.drop.addEventListener('drop', (e) => { e.preventDefault(); takeFiles([...e.dataTransfer.files]); });
+  el.drop.addEventListener('drop', async (e) => {
+    e.preventDefault();
+    const entries = [...e.dataTransfer.items].map((i) => i.webkitGetAsEntry?.()).filter(Boolean);
+    if (entries.some((x) => x.isDirectory)) {
+      try {
+        const files = (await Promise.all(entries.map(filesOfEntry))).flat().filter((f) => /\.(png|jpe?g)$/i.test(f.name));
+        files.sort((a, b) => a.webkitRelativePath.localeCompare(b.webkitRelativePath) || a.name.localeCompare(b.name));
+        store.emit('tour-add', files);
+      } catch (err) { status.show(`The dropped folder could not be read: ${err.message}`, 'TOUR'); }
+    } else takeFiles([...e.dataTransfer.files]);
+  });
+  el.folder.addEventListener('change', () => {
+    const files = [...el.folder.files].filter((f) => /\.(png|jpe?g)$/i.test(f.name)).sort((a, b) => a.webkitRelativePath.localeCompare(b.webkitRelativePath));
+    el.folder.value = '';
+    if (files.length) store.emit('tour-add', files);
+    else status.show('That folder has no .png or .jpg panorama.', 'TOUR');
+  });
   // A file dropped anywhere else must not navigate away from the page.
   window.addEventListener('dragover', (e) => e.preventDefault());
   window.addEventListener('drop', (e) => e.preventDefault());

@@ -17,7 +17,9 @@ import { createProgress } from './progress.js';
 import { createStatus } from './status.js';
 import { createStore } from './store.js';
 import { setupSummary } from './summary.js';
+import { setupTour } from './tour.js';
 import { setupViews } from './views.js';
+import { setupXR } from './xr.js';
 import { EngineClient } from './worker-client.js';
 
 const store = createStore();
@@ -33,12 +35,13 @@ const engine = new EngineClient({
   ready(m) {
     const b = m.backendInfo;
     store.engine = b;
+    store.engineVersion = m.version;
     const words = b ? ` ${solverInWords(b.reason, { webgpu: b.webgpu, threads: b.threads })} ${cpuEngineInWords(b)}` : '';
     status.engine(`Engine ${m.version} ready.${words}`, b ? `${b.reason}; CPU engine: ${b.threadsReason}` : '');
     exportsUi.setFormats(m.exports);
     runButton.disabled = false;
     if (status.state === 'loading') status.state = 'idle';
-    if (store.queued) { store.queued = false; startRun(); }
+    if (store.queued) { store.queued = false; startRun(); } else tour.pump();
   },
   fatal(text) {
     status.engine(text);
@@ -46,9 +49,11 @@ const engine = new EngineClient({
     status.state = 'error';
   },
   progress(m) {
-    if (store.running?.id === m.id) store.running.tracker.report(m);
+    if (tour.owns(m.id)) tour.progress(m);
+    else if (store.running?.id === m.id) store.running.tracker.report(m);
   },
   result(m) {
+    if (tour.owns(m.id)) { tour.result(m); return; }
     if (store.running?.id !== m.id) return;
     if (store.queued) {
       // Finished before the cancel arrived, but the user has chosen a new input meanwhile.
@@ -59,6 +64,7 @@ const engine = new EngineClient({
   },
   error(m) {
     if (m.fatal && store.result) store.result.exportable = false; // the worker was restarted
+    if (tour.owns(m.id)) { tour.error(m); return; }
     if (store.running?.id !== m.id) return;
     const again = store.queued;
     if (m.code === 'CANCELLED' && again) store.running = null;
@@ -68,7 +74,8 @@ const engine = new EngineClient({
   },
   crashed(text) {
     if (store.result) store.result.exportable = false;
-    fail(text, 'WORKER');
+    if (tour.busy()) tour.crashed(text);
+    else fail(text, 'WORKER');
   },
 }, { stallSeconds });
 
@@ -76,8 +83,17 @@ const inputs = setupInputs(store, status);
 setupViews(store, status);
 setupSummary(store);
 const exportsUi = setupExports(store, engine, status);
+const tour = setupTour(store, status, engine, inputs);
+store.on('tour-add', (files) => tour.add(files));
+setupXR(document.getElementById('enter-vr'), { status, source: (step) => xrSource(step) });
 
 function requestRun() {
+  if (tour.busy()) {
+    // The page's own run goes first: the tour's item stops and runs again after it.
+    store.queued = true;
+    tour.yieldEngine(() => { store.queued = false; if (engine.ready) startRun(); });
+    return;
+  }
   if (store.running) {
     store.queued = true;
     engine.cancel(store.running.id);
@@ -121,6 +137,7 @@ function finish(m) {
   };
   store.emit('result', store.result);
   status.state = 'done';
+  tour.pump();
 }
 
 function fail(message, code) {
@@ -135,6 +152,22 @@ function fail(message, code) {
     status.state = 'error';
   }
   progress.stop();
+  tour.pump();
+}
+
+/**
+ * What VR shows (xr.js): step 0 the shown result; ±k the tour's finished item k after or before
+ * it (the first finished item when the shown result is not a tour item).
+ */
+async function xrSource(step) {
+  const r = store.result;
+  if (step === 0) return r ? { width: r.width, height: r.height, depth: r.depth, texture: { width: r.width, height: r.height, rgba: r.rgba } } : null;
+  const done = tour.doneItems();
+  if (!done.length) return null;
+  const at = done.findIndex((it) => it.id === r?.tour?.id);
+  const k = (((at < 0 ? (step > 0 ? step - 1 : step) : at + step) % done.length) + done.length) % done.length;
+  const x = await tour.load(done[k]);
+  return { width: x.width, height: x.height, depth: x.depth, texture: { width: x.width, height: x.height, rgba: x.rgba } };
 }
 
 // A dropped model is described before it runs: family, output meaning, normals, input, time.

@@ -6,17 +6,20 @@
 // page → worker
 //   run       id, image (ArrayBuffer of the encoded panorama), model ({ bundled: true } or
 //             { name, bytes: ArrayBuffer }), options (estimateDepth options without model,
-//             signal, onProgress: the worker adds those)
+//             signal, onProgress: the worker adds those), exports (export kinds to write at
+//             once and return with the result, which the worker then frees instead of keeping:
+//             the tour's runs; [] for the page's own run)
 //   cancel    id
 //   export    id (of the request), kind (one of `ready.exports`)
 //   inspect   id (of the request), bytes (ArrayBuffer of a model file), faceSize
 // worker → page
 //   ready     version, backendInfo ({ webgpu, reason, threads, simd, threadsReason } or null),
 //             memoryWatch (the threaded engine's { memory, index }: npm core memoryWatch(), or
-//             null), exports ([{ kind, label }]: the npm core's EXPORT_FORMATS)
+//             null), exports ([{ kind, label, file }]: the npm core's EXPORT_FORMATS)
 //   fatal     message (the engine could not start)
 //   progress  id, stage, done, total, info: the engine's stages, plus LOAD_STAGE first
-//   result    id, the arrays and facts of RESULT_FIELDS
+//   result    id, the arrays and facts of RESULT_FIELDS; files ([{ kind, file, mime, bytes }] of
+//             the run's `exports`), modelSha256 (of the model that ran)
 //   error     id, code, message, fatal (the worker is unusable: the page restarts it)
 //   exported  id, kind, file, mime, bytes (Uint8Array)
 //   export-error  id, kind, message
@@ -28,13 +31,13 @@ export const LOAD_STAGE = 'load';
 /** What a result message carries (the depth statistics are computed in the worker). */
 export const RESULT_FIELDS = [
   'id', 'width', 'height', 'inputWidth', 'inputHeight', 'backend', 'backendReason', 'method', 'invalidFacePixels', 'timings',
-  'scalesAligned', 'scalesFinal', 'workerMs', 'stats', 'statsBefore',
+  'scalesAligned', 'scalesFinal', 'viewerDepthRange', 'workerMs', 'stats', 'statsBefore', 'files', 'modelSha256',
   'depth', 'merged', 'aligned', 'normals', 'confidence', 'rgba',
 ];
 
 const FIELDS = {
   // page → worker
-  run: ['id', 'image', 'model', 'options'],
+  run: ['id', 'image', 'model', 'options', 'exports'],
   cancel: ['id'],
   export: ['id', 'kind'],
   inspect: ['id', 'bytes', 'faceSize'],

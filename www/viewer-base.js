@@ -14,6 +14,18 @@ export const POINT_FLOATS = 4;
 
 const rayCache = new Map();
 
+/** Longitude θ of the ERP column coordinate x (pixel centres at u + 0.5) of a W-wide panorama. */
+export const thetaOfErpX = (x, width) => (x / width) * 2 * Math.PI - Math.PI;
+/** Latitude φ of the ERP row coordinate y (pixel centres at v + 0.5) of an H-high panorama. */
+export const phiOfErpY = (y, height) => Math.PI / 2 - (y / height) * Math.PI;
+
+/** The unit ray of ERP coordinates (x, y) in the viewer frame (x right, y up, centre along −z). */
+export function dirFromErpXY(x, y, width, height) {
+  const theta = thetaOfErpX(x, width), phi = phiOfErpY(y, height);
+  const cp = Math.cos(phi);
+  return [Math.sin(theta) * cp, Math.sin(phi), -Math.cos(theta) * cp];
+}
+
 /**
  * Unit rays of a W×H panorama, 3 floats per pixel, row-major, in the viewer frame (x right,
  * y up, the centre column along −z). Cached per size.
@@ -25,12 +37,12 @@ export function erpRays(width, height) {
   rays = new Float32Array(width * height * 3);
   const sinT = new Float64Array(width), cosT = new Float64Array(width);
   for (let u = 0; u < width; u++) {
-    const theta = ((u + 0.5) / width) * 2 * Math.PI - Math.PI;
+    const theta = thetaOfErpX(u + 0.5, width);
     sinT[u] = Math.sin(theta);
     cosT[u] = Math.cos(theta);
   }
   for (let v = 0, i = 0; v < height; v++) {
-    const phi = Math.PI / 2 - ((v + 0.5) / height) * Math.PI;
+    const phi = phiOfErpY(v + 0.5, height);
     const cp = Math.cos(phi), sp = Math.sin(phi);
     for (let u = 0; u < width; u++, i += 3) {
       rays[i] = sinT[u] * cp;

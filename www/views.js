@@ -1,8 +1,10 @@
 // The result views: the input, depth (after or before alignment, with a legend), normals,
 // confidence (2D canvases, each image made once per result and option), and the point cloud
-// (viewer.js, created on first use). Test hooks: window.rpg360Viewer (the point-cloud viewer)
-// and window.rpg360BenchWebGPU(frames) (the WebGPU renderer timed offscreen).
+// (viewer.js) and the mesh (mesh.js), each created on first use. Test hooks: window.rpg360Viewer
+// (the point-cloud viewer), window.rpg360Mesh (the mesh viewer) and window.rpg360BenchWebGPU(frames)
+// (the WebGPU renderer timed offscreen).
 import { colourise, lut, niceTicks } from './colormap.js';
+import { MeshViewer } from './mesh.js';
 import { benchmarkWebGPUOffscreen, createViewer } from './viewer.js';
 
 const CLOUD_HELP = 'Drag to turn, wheel to zoom (orbit) or change the field of view (look around), arrow keys turn, double-click resets.';
@@ -13,9 +15,10 @@ export function setupViews(store, status) {
     results: $('results'), tabs: $('tabs'), before: $('before'), cmap: $('cmap'), cloudOptions: $('cloud-options'),
     camMode: $('cam-mode'), cloudColour: $('cloud-colour'), cutCeiling: $('cut-ceiling'), pointSize: $('point-size'),
     view2d: $('view2d'), view3d: $('view3d'), legend: $('legend'), legendBar: $('legend-bar'), legendTicks: $('legend-ticks'),
-    cloudHelp: $('cloud-help'),
+    cloudHelp: $('cloud-help'), viewMesh: $('viewmesh'),
   };
   const cloud = { viewer: null, starting: null, error: null };
+  const mesh = { viewer: null, error: null };
   let view = 'input';
 
   const currentDepth = () => (el.before.checked && store.result.merged ? store.result.merged : store.result.depth);
@@ -58,15 +61,17 @@ export function setupViews(store, status) {
   }
 
   function draw() {
-    const is3d = view === 'cloud';
-    el.view3d.hidden = !is3d;
+    const is3d = view === 'cloud' || view === 'mesh';
+    el.view3d.hidden = view !== 'cloud';
+    el.viewMesh.hidden = view !== 'mesh';
     el.view2d.hidden = is3d;
     el.cloudOptions.hidden = !is3d;
     el.cloudHelp.hidden = !is3d;
     el.legend.hidden = !(view === 'depth' || (is3d && el.cloudColour.value === 'depth'));
     const r = store.result;
     if (!r) return;
-    if (is3d) { showCloud(); drawLegend(); return; }
+    if (view === 'cloud') { showCloud(); drawLegend(); return; }
+    if (view === 'mesh') { showMesh(); drawLegend(); return; }
     let img;
     if (view === 'input') {
       if (!r.rgba) return;
@@ -76,12 +81,16 @@ export function setupViews(store, status) {
       const before = el.before.checked && !!r.merged;
       img = image2d(`depth-${before}-${el.cmap.value}`, (d) => colourise(currentDepth(), lo, hi, el.cmap.value, d));
       drawLegend();
-    } else if (view === 'normals') {
+    } else if (view === 'normals' && r.normals) {
       img = image2d('normals', (d) => normalsImage(r.normals, d));
-    } else if (view === 'confidence') {
+    } else if (view === 'confidence' && r.confidence) {
       img = image2d('confidence', (d) => confidenceImage(r.confidence, d));
     }
-    if (!img) return;
+    if (!img) {
+      // (a tour item keeps no confidence map)
+      el.view2d.getContext('2d').clearRect(0, 0, el.view2d.width, el.view2d.height);
+      return;
+    }
     el.view2d.width = img.width;
     el.view2d.height = img.height;
     el.view2d.getContext('2d').putImageData(img, 0, 0);
@@ -126,6 +135,35 @@ export function setupViews(store, status) {
     }).finally(() => { cloud.starting = null; });
   }
 
+  function showMesh() {
+    if (mesh.error) { status.show(mesh.error, 'VIEWER'); return; }
+    if (!mesh.viewer) {
+      try {
+        mesh.viewer = new MeshViewer(el.viewMesh);
+      } catch (e) {
+        mesh.error = `The mesh cannot be drawn: ${e.message}`;
+        status.show(mesh.error, 'VIEWER');
+        return;
+      }
+      window.rpg360Mesh = mesh.viewer;
+      mesh.viewer.setColourMap(el.cmap.value);
+      mesh.viewer.setCamera(el.camMode.value);
+      mesh.viewer.setCutCeiling(el.cutCeiling.checked);
+      mesh.uploaded = null;
+    }
+    if (mesh.uploaded !== store.result) uploadMesh();
+    el.cloudHelp.textContent = `Mesh: the depth-displaced sphere with the panorama as its texture (${mesh.viewer.meshInfo?.triangles ?? 0} triangles). ${CLOUD_HELP}`;
+    mesh.viewer.requestRender();
+  }
+
+  function uploadMesh() {
+    const r = store.result;
+    mesh.uploaded = r;
+    mesh.viewer.setData(r.width, r.height, currentDepth(), r.rgba, r.stats.median);
+    mesh.viewer.setColourMode(el.cloudColour.value, depthRange());
+    mesh.viewer.resetView();
+  }
+
   function uploadCloud() {
     const r = store.result;
     cloud.viewer.setData(r.width, r.height, currentDepth(), r.rgba, r.stats.median);
@@ -152,11 +190,15 @@ export function setupViews(store, status) {
   }
 
   el.tabs.addEventListener('click', (e) => { const v = e.target.closest('button')?.dataset.view; if (v) selectView(v); });
-  el.before.addEventListener('change', () => { if (cloud.viewer && store.result) cloud.viewer.setDepth(currentDepth()); draw(); });
-  el.cmap.addEventListener('change', () => { cloud.viewer?.setColourMap(el.cmap.value); draw(); });
-  el.camMode.addEventListener('change', () => cloud.viewer?.setCamera(el.camMode.value));
-  el.cloudColour.addEventListener('change', () => cloud.viewer?.setColourMode(el.cloudColour.value, store.result ? depthRange() : null));
-  el.cutCeiling.addEventListener('change', () => cloud.viewer?.setCutCeiling(el.cutCeiling.checked));
+  el.before.addEventListener('change', () => {
+    if (store.result) for (const v of [cloud.viewer, mesh.viewer]) v?.setDepth(currentDepth());
+    draw();
+  });
+  const both = (fn) => { for (const v of [cloud.viewer, mesh.viewer]) if (v) fn(v); };
+  el.cmap.addEventListener('change', () => { both((v) => v.setColourMap(el.cmap.value)); draw(); });
+  el.camMode.addEventListener('change', () => both((v) => v.setCamera(el.camMode.value)));
+  el.cloudColour.addEventListener('change', () => both((v) => v.setColourMode(el.cloudColour.value, store.result ? depthRange() : null)));
+  el.cutCeiling.addEventListener('change', () => both((v) => v.setCutCeiling(el.cutCeiling.checked)));
   el.pointSize.addEventListener('input', () => cloud.viewer?.setPointSize(Number(el.pointSize.value)));
 
   store.on('panorama', ({ bytes }) => showPreview(bytes));
@@ -165,6 +207,7 @@ export function setupViews(store, status) {
     el.before.disabled = !store.result.merged;
     el.before.checked = false;
     if (cloud.viewer) uploadCloud();
+    if (mesh.viewer) uploadMesh();
     draw();
   });
 

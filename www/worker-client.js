@@ -148,9 +148,12 @@ export class EngineClient {
     }
   }
 
-  /** Starts run `id`; the image and model bytes are copied (the page keeps them for the next try). */
-  run(id, image, model, options) {
-    this.worker.postMessage(toWorker.run({ id, image, model, options }));
+  /**
+   * Starts run `id`; the image and model bytes are copied (the page keeps them for the next try).
+   * `exports`: export kinds written at once and returned with the result (the tour's runs).
+   */
+  run(id, image, model, options, exports = []) {
+    this.worker.postMessage(toWorker.run({ id, image, model, options, exports }));
     this.watch(id);
   }
 

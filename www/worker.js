@@ -3,7 +3,7 @@
 // the event loop (so a cancel arrives), the model's sha256 check, the option checks, the result
 // extraction and the export formats all come from there. This file only turns messages
 // (messages.js) into calls of that API and back.
-import init, { backendInfo, estimateDepth, inspectModel, loadModel, version } from './pkg/index.js';
+import init, { backendInfo, estimateDepth, inspectModel, listModels, loadModel, version } from './pkg/index.js';
 import { EXPORT_FORMATS, exportAs, memoryWatch } from './pkg/core.js';
 import { LOAD_STAGE, checkMessage, fromWorker, toWorker } from './messages.js';
 
@@ -13,7 +13,16 @@ const BUNDLED_MODEL = { id: 'fastdepth', url: new URL('./models/fastdepth.onnx',
 const state = {
   kept: null, // the result of the last successful run (its wasm memory serves the exports)
   current: null, // { id, controller } of the run in progress
+  modelShas: new Map(), // 'name:size' of a user's model → its sha256 (inspectModel's)
 };
+
+/** The sha256 of the model a run used: the manifest's for the bundled one, else inspectModel's. */
+async function modelSha256(model, bytes) {
+  if (model.bundled) return listModels().find((m) => m.id === BUNDLED_MODEL.id)?.sha256 ?? null;
+  const key = `${model.name}:${bytes.byteLength}`;
+  if (!state.modelShas.has(key)) state.modelShas.set(key, (await inspectModel(new Uint8Array(bytes))).sha256 ?? null);
+  return state.modelShas.get(key);
+}
 
 const post = (msg, transfer = []) => self.postMessage(msg, transfer);
 
@@ -43,7 +52,7 @@ const ready = (async () => {
   let info = null;
   try { info = await backendInfo(); } catch (e) { info = { webgpu: false, reason: String(e?.message ?? e), threads: 1, simd: false, threadsReason: '' }; }
   const { webgpu, reason, threads, simd, threadsReason } = info;
-  return { version: version(), backendInfo: { webgpu, reason, threads, simd, threadsReason }, memoryWatch: memoryWatch(), exports: EXPORT_FORMATS.map(({ kind, label }) => ({ kind, label })) };
+  return { version: version(), backendInfo: { webgpu, reason, threads, simd, threadsReason }, memoryWatch: memoryWatch(), exports: EXPORT_FORMATS.map(({ kind, label, file }) => ({ kind, label, file })) };
 })();
 
 ready.then(
@@ -79,7 +88,7 @@ async function modelBytes(model, signal, progress) {
   return bytes;
 }
 
-async function run({ id, image, model, options }, controller) {
+async function run({ id, image, model, options, exports }, controller) {
   await ready;
   const started = performance.now();
   const progress = (stage, done, total, info) => {
@@ -90,6 +99,18 @@ async function run({ id, image, model, options }, controller) {
     const bytes = await modelBytes(model, controller.signal, progress);
     const huge = TEST_OOM ? { width: 16384, height: 8192, data: new Uint8ClampedArray(16384 * 8192 * 4).fill(150) } : null;
     const r = await estimateDepth(huge ?? image, { ...options, ...(huge ? { workingWidth: 16384, faceSize: 64 } : {}), model: bytes, signal: controller.signal, onProgress: progress });
+    let files = [];
+    let sha = null;
+    try {
+      files = exports.map((kind) => {
+        const { file, mime } = EXPORT_FORMATS.find((f) => f.kind === kind);
+        return { kind, file, mime, bytes: exportAs(r, kind) };
+      });
+      sha = await modelSha256(model, bytes);
+    } catch (e) {
+      r.free();
+      throw e;
+    }
     const msg = fromWorker.result({
       id,
       width: r.width,
@@ -103,6 +124,9 @@ async function run({ id, image, model, options }, controller) {
       timings: { ...r.timings },
       scalesAligned: r.scales.aligned,
       scalesFinal: r.scales.final,
+      viewerDepthRange: r.viewerDepthRange,
+      files,
+      modelSha256: sha,
       workerMs: performance.now() - started,
       stats: statistics(r.depth),
       statsBefore: statistics(r.mergedDepth),
@@ -113,10 +137,14 @@ async function run({ id, image, model, options }, controller) {
       confidence: r.confidence,
       rgba: r.rgba,
     });
-    state.kept?.free();
-    state.kept = r;
+    // A tour's run returns its files and is freed; the page's own run is kept for its exports.
+    if (exports.length) r.free();
+    else {
+      state.kept?.free();
+      state.kept = r;
+    }
     // The arrays are the core's copies: hand them over (the worker keeps only the wasm side).
-    post(msg, [msg.depth, msg.merged, msg.aligned, msg.normals, msg.confidence, msg.rgba].map((a) => a.buffer));
+    post(msg, [msg.depth, msg.merged, msg.aligned, msg.normals, msg.confidence, msg.rgba, ...files.map((f) => f.bytes)].map((a) => a.buffer));
   } finally {
     if (state.current?.id === id) state.current = null;
   }

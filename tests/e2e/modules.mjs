@@ -134,4 +134,71 @@ const { solverInWords } = await import(pathToFileURL(path.join(WWW, 'friendly.js
 }
 ok('friendly.js: every solver reason becomes a plain sentence (the technical one goes behind a toggle)');
 
+// ---- the mesh (mesh.js): the sphere closes across the seam, a depth step is a sheet, not surface
+const { meshFromDepth, MAX_DEPTH_RATIO } = await import(pathToFileURL(path.join(WWW, 'mesh.js')).href);
+{
+  const W = 64, H = 32;
+  const flat = meshFromDepth(W, H, new Float32Array(W * H).fill(2));
+  assert.equal(flat.cols, W);
+  assert.equal(flat.triangles, 2 * W * (H - 1));
+  assert.equal(flat.dropped + flat.missing, 0);
+  for (let r = 0; r < H; r++) {
+    const a = r * (W + 1), b = a + W;
+    for (let k = 0; k < 3; k++) assert.ok(Math.abs(flat.positions[a * 3 + k] - flat.positions[b * 3 + k]) < 1e-5, `row ${r}: the seam vertex is column 0's point`);
+    assert.ok(Math.abs(flat.uvs[b * 2] - flat.uvs[a * 2] - 1) < 1e-6, `row ${r}: the seam's u is column 0's + 1`);
+  }
+  const step = new Float32Array(W * H).fill(3);
+  for (let v = 10; v < 20; v++) for (let u = 20; u < 30; u++) step[v * W + u] = 1; // a near box
+  step[5 * W + 5] = NaN;
+  const m = meshFromDepth(W, H, step);
+  // The box's outline crosses 2 × 10 cells horizontally and vertically, two triangles a cell,
+  // with the corners shared: every dropped triangle spans the 1 m / 3 m step.
+  assert.ok(m.dropped >= 70 && m.dropped <= 84, `dropped ${m.dropped}`);
+  assert.equal(m.missing, 6, 'the 6 triangles touching the NaN pixel have no depth');
+  const len = (i) => Math.hypot(m.positions[i * 3], m.positions[i * 3 + 1], m.positions[i * 3 + 2]);
+  for (let t = 0; t < m.triangles; t++) {
+    const r = [0, 1, 2].map((j) => len(m.indices[t * 3 + j]));
+    assert.ok(Math.max(...r) <= Math.min(...r) * MAX_DEPTH_RATIO + 1e-6, 'a surface triangle spans no step');
+  }
+  assert.equal(m.indices.length, 3 * (m.triangles + m.dropped), 'the sheets follow the surface');
+  const wide = meshFromDepth(4096, 2048, new Float32Array(4096 * 2048).fill(1));
+  assert.equal(wide.cols, 1024, 'at most 1024 columns');
+}
+ok('mesh.js: closed across the seam, depth steps are sheets (not surface), no depth → no triangle, ≤ 1024 columns');
+
+// ---- the head box of VR (xr.js)
+const { shiftedView, outsideBox, HEAD_BOX_M } = await import(pathToFileURL(path.join(WWW, 'xr.js')).href);
+{
+  const { lookAt } = await import(pathToFileURL(path.join(WWW, 'viewer-base.js')).href);
+  assert.deepEqual(outsideBox({ x: 0.1, y: -0.2, z: 0.3 }), [0, 0, 0]);
+  const o = outsideBox({ x: HEAD_BOX_M + 0.5, y: 0, z: -HEAD_BOX_M - 0.25 });
+  assert.ok(Math.abs(o[0] - 0.5) < 1e-9 && o[1] === 0 && Math.abs(o[2] + 0.25) < 1e-9);
+  // Moving the eye by −delta equals looking from eye − delta.
+  const eye = [0.8, 0.1, -0.3], target = [1, 0.2, -2], delta = [0.45, 0, -0.2];
+  const a = shiftedView(lookAt(eye, target, [0, 1, 0]), delta);
+  const b = lookAt(eye.map((x, i) => x - delta[i]), target.map((x, i) => x - delta[i]), [0, 1, 0]);
+  a.forEach((x, i) => assert.ok(Math.abs(x - b[i]) < 1e-5, `view matrix element ${i}: ${x} vs ${b[i]}`));
+}
+ok('xr.js: the head box and the shifted view (the scene follows a head outside the box)');
+
+// ---- the tour zip (zip.js): Python's zipfile reads it, with and without the ZIP64 records
+const { zipBlob, crc32 } = await import(pathToFileURL(path.join(WWW, 'zip.js')).href);
+{
+  const { spawnSync } = await import('node:child_process');
+  const os = await import('node:os');
+  assert.equal(crc32(new TextEncoder().encode('123456789')), 0xcbf43926, 'CRC-32 check value');
+  const files = [['tour.json', '{"a":1}'], ['0001-x/depth16.png', 'x'.repeat(5000)], ['0001-x/empty', '']];
+  const entries = files.map(([name, text]) => { const b = new TextEncoder().encode(text); return { name, blob: new Blob([b]), crc32: crc32(b), size: b.length }; });
+  for (const zip64At of [0xffffffff, 16]) {
+    const f = path.join(os.tmpdir(), `rpg360-zip-${process.pid}-${zip64At}.zip`);
+    fs.writeFileSync(f, Buffer.from(await zipBlob(entries, { zip64At }).arrayBuffer()));
+    const py = spawnSync('python3', ['-c', 'import sys, zipfile, json; z = zipfile.ZipFile(sys.argv[1]); assert z.testzip() is None; print(json.dumps([[i.filename, i.file_size, z.read(i).decode()] for i in z.infolist()]))', f], { encoding: 'utf8' });
+    fs.rmSync(f);
+    assert.equal(py.status, 0, `python3 zipfile: ${py.stderr}`);
+    assert.deepEqual(JSON.parse(py.stdout), files.map(([n, t]) => [n, t.length, t]));
+  }
+  assert.throws(() => zipBlob([entries[0], entries[0]]), /two files named tour.json/);
+}
+ok('zip.js: CRC-32, stored entries, ZIP64 records (read back by Python\'s zipfile), no duplicate names');
+
 console.log(`${checks} module checks passed`);
