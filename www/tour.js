@@ -287,6 +287,7 @@ export function setupTour(store, status, engine, inputs) {
       if (!tour.running) { onIdle(); return; }
       tour.onIdle = onIdle;
       tour.running.requeue = true;
+      el.box.dataset.yielded = String(Number(el.box.dataset.yielded ?? 0) + 1); // (a test hook)
       engine.cancel(tour.running.runId);
     },
     /** The worker died during the tour's run (it has been restarted). */

@@ -188,15 +188,29 @@ try {
   let items = await tourItems(page);
   check(items[0].status === 'done', 'after a reload mid-tour the finished item is still there', items.map((i) => `${i.name}: ${i.status}`).join(', '));
   check(items.slice(1).every((i) => i.status === 'queued' || i.status === 'running'), 'the interrupted and the waiting items resume');
-  // Cancel the room while it waits, then retry it.
-  await waitTour(page, () => document.querySelector('#tour-items li[data-name="d-room.png"]')?.dataset.status === 'queued');
+  // Cancel the room while it waits and the turned panorama while it runs, then retry both.
+  const statusOf = (name) => page.evaluate((n) => document.querySelector(`#tour-items li[data-name="${n}"]`)?.dataset.status, name);
+  const waitStatus = (name, st) => waitTour(page, ([n, x]) => document.querySelector(`#tour-items li[data-name="${n}"]`)?.dataset.status === x, [name, st]);
   await page.click('#tour-items li[data-name="d-room.png"] button[data-action=cancel]');
-  await waitTour(page, () => document.querySelector('#tour-items li[data-name="d-room.png"]')?.dataset.status === 'cancelled');
+  await waitStatus('d-room.png', 'cancelled');
   check(true, 'a queued item can be cancelled');
+  await waitStatus('b-turned.png', 'running');
+  await page.click('#tour-items li[data-name="b-turned.png"] button[data-action=cancel]');
+  await waitStatus('b-turned.png', 'cancelled');
+  check(true, 'the running item can be cancelled');
   await waitTour(page, () => document.getElementById('tour').dataset.state === 'idle');
   await page.click('#tour-items li[data-name="d-room.png"] button[data-action=retry]');
-  await waitTour(page, () => document.querySelector('#tour-items li[data-name="d-room.png"]')?.dataset.status === 'done');
-  await waitTour(page, () => document.getElementById('tour').dataset.state === 'idle');
+  await page.click('#tour-items li[data-name="b-turned.png"] button[data-action=retry]');
+  // A single panorama chosen meanwhile runs first; the tour item it interrupts runs again after it.
+  await waitTour(page, () => [...document.querySelectorAll('#tour-items li')].some((li) => li.dataset.status === 'running'));
+  await page.setInputFiles('#pano-input', [{ ...files[0], name: 'single.png' }]);
+  await page.waitForFunction(() => document.body.dataset.state === 'done' && window.rpg360Result, null, { timeout: TIMEOUT, polling: 100 });
+  const during = await tourItems(page);
+  const yielded = Number(await page.getAttribute('#tour', 'data-yielded'));
+  check(yielded === 1 && during.some((i) => i.status === 'queued' || i.status === 'running'), 'a single run during the tour goes first: the running item stepped aside and the tour waited',
+    `${yielded} item stepped aside; ${during.map((i) => `${i.name}: ${i.status}`).join(', ')}`);
+  await waitTour(page, () => document.getElementById('tour').dataset.state === 'idle' && document.querySelectorAll('#tour-items li[data-status=done]').length === 3);
+  check(await statusOf('d-room.png') === 'done' && await statusOf('b-turned.png') === 'done', 'the retried items finish, the interrupted one included');
   items = await tourItems(page);
   check(items.filter((i) => i.status === 'done').length === 3, 'three panoramas finished', items.map((i) => `${i.name}: ${i.status}`).join(', '));
   const broken = items.find((i) => i.name === 'c-broken.png');
