@@ -85,11 +85,7 @@ mod native {
                                     }
                                 })
                                 .collect();
-                            let vf: Vec<ViewFaces> = cube_views
-                                .iter()
-                                .zip(&preds)
-                                .map(|(view, faces)| ViewFaces { view: *view, faces })
-                                .collect();
+                            let vf = ViewFaces::pair(&cube_views, &preds);
                             for (k, method) in [Method::Seam, Method::Rpg360].into_iter().enumerate() {
                                 let t = std::time::Instant::now();
                                 let r = run_ready(refine_views_with(

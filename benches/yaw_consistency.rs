@@ -26,28 +26,6 @@ mod native {
     use rpg360::progress::run_ready;
     use rpg360::Image;
 
-    /// The image turned by `shift` columns: column u of the result is column u + shift of `img`.
-    fn roll<T: Copy>(img: &Image<T>, shift: usize) -> Image<T> {
-        let w = img.width;
-        Image::from_fn(w, img.height, |u, v| *img.at((u + shift) % w, v))
-    }
-
-    /// Median of |s·a − b| / b over pixels where both are positive, s the median of b / a.
-    fn median_rel_difference(a: &[f32], b: &[f32]) -> f64 {
-        let ok: Vec<(f64, f64)> = a
-            .iter()
-            .zip(b)
-            .filter(|(x, y)| **x > 0.0 && **y > 0.0 && x.is_finite() && y.is_finite())
-            .map(|(&x, &y)| (x as f64, y as f64))
-            .collect();
-        let median = |mut v: Vec<f64>| -> f64 {
-            let mid = v.len() / 2;
-            *v.select_nth_unstable_by(mid, f64::total_cmp).1
-        };
-        let s = median(ok.iter().map(|(x, y)| y / x).collect());
-        median(ok.iter().map(|(x, y)| (s * x - y).abs() / y).collect())
-    }
-
     /// Median |ln D_i − ln D_j| over 4-neighbours i, j on different faces (as `rpg360 run`
     /// reports it).
     fn median_seam_jump(depth: &Image<f32>, face: &Image<u8>) -> Option<f64> {
@@ -115,8 +93,7 @@ mod native {
                     let t = std::time::Instant::now();
                     let out = run_pipeline(img, &model, face, Method::Naive, &params, &mut |_| {}).expect("pipeline");
                     let all: Vec<_> = std::iter::once(&out.faces).chain(&out.more_views).collect();
-                    let vf: Vec<ViewFaces> =
-                        cube_views.iter().zip(all).map(|(view, faces)| ViewFaces { view: *view, faces }).collect();
+                    let vf = ViewFaces::pair(&cube_views, all);
                     let r = methods
                         .iter()
                         .map(|&m| {
@@ -142,12 +119,13 @@ mod native {
                         "yaw {yaw}° is not a whole number of columns at {width}"
                     );
                     let shift = cols.round() as usize;
-                    let turned = run(&roll(&rgb, shift));
+                    let turned = run(&rgb.roll_columns(shift));
                     let mut row = Vec::new();
                     for (m, (t, b)) in turned.iter().zip(&base).enumerate() {
                         // Turned back: column u of the original is column u − shift of the turned one.
-                        let back = roll(&t.radial_depth_m, width - shift);
-                        let d = median_rel_difference(&back.pixels, &b.radial_depth_m.pixels);
+                        let back = t.radial_depth_m.roll_columns(width - shift);
+                        let d = rpg360::metrics::median_scaled_rel_difference(&back.pixels, &b.radial_depth_m.pixels)
+                            .expect("no pixel with depth in both");
                         sums[vi][k][m] += d;
                         row.push(d);
                     }

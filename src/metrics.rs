@@ -106,6 +106,31 @@ fn f_and_iou(d_pred_to_gt: &[f32], d_gt_to_pred: &[f32], tau: f32) -> (f64, f64,
     (100.0 * p, 100.0 * r, 100.0 * f, 100.0 * iou)
 }
 
+/// How far two depth maps of one scene disagree up to a global scale: the median over pixels
+/// where both are finite and positive of |s·a − b| / b, s the median of b / a. The yaw
+/// consistency measure of issue 15 (a panorama and its turned copy, turned back). `None` when
+/// no pixel qualifies or the lengths differ.
+pub fn median_scaled_rel_difference(a: &[f32], b: &[f32]) -> Option<f64> {
+    if a.len() != b.len() {
+        return None;
+    }
+    let ok: Vec<(f64, f64)> = a
+        .iter()
+        .zip(b)
+        .filter(|(x, y)| **x > 0.0 && **y > 0.0 && x.is_finite() && y.is_finite())
+        .map(|(&x, &y)| (x as f64, y as f64))
+        .collect();
+    if ok.is_empty() {
+        return None;
+    }
+    let median = |mut v: Vec<f64>| -> f64 {
+        let mid = v.len() / 2;
+        *v.select_nth_unstable_by(mid, f64::total_cmp).1
+    };
+    let s = median(ok.iter().map(|(x, y)| y / x).collect());
+    Some(median(ok.iter().map(|(x, y)| (s * x - y).abs() / y).collect()))
+}
+
 /// Distance from each query point to its nearest neighbour in `points`.
 pub fn nearest_distances(points: &[[f32; 3]], queries: &[[f32; 3]]) -> Vec<f32> {
     let tree: ImmutableKdTree<f32, 3> = ImmutableKdTree::new_from_slice(points);
@@ -236,6 +261,24 @@ mod tests {
 
     fn sphere(w: usize, r: f32) -> Image<f32> {
         Image::filled(w, w / 2, r)
+    }
+
+    #[test]
+    fn scaled_difference_ignores_scale_and_bad_pixels_and_sees_a_turn() {
+        let a: Vec<f32> = (0..64).map(|i| 1.0 + (i % 7) as f32 * 0.3).collect();
+        let b: Vec<f32> = a.iter().map(|x| 2.5 * x).collect();
+        assert!(median_scaled_rel_difference(&a, &b).unwrap() < 1e-6, "a global scale is no difference");
+        let mut c = b.clone();
+        c[3] = f32::NAN;
+        c[4] = -1.0;
+        assert!(median_scaled_rel_difference(&a, &c).unwrap() < 1e-6, "invalid pixels are left out");
+        assert_eq!(median_scaled_rel_difference(&a, &b[..10]), None);
+        assert_eq!(median_scaled_rel_difference(&[0.0; 4], &[1.0; 4]), None);
+        // A panorama turned by k columns and turned back is itself; turned only one way it differs.
+        let img = Image::from_fn(16, 8, |u, v| 1.0 + u as f32 * 0.25 + v as f32 * 0.01);
+        let there_and_back = img.roll_columns(5).roll_columns(11);
+        assert_eq!(there_and_back.pixels, img.pixels);
+        assert!(median_scaled_rel_difference(&img.roll_columns(5).pixels, &img.pixels).unwrap() > 0.1);
     }
 
     #[test]

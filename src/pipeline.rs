@@ -112,8 +112,7 @@ pub async fn run_pipeline_with<S: Solver, P: ProgressSink + ?Sized>(
             affine = fit;
         }
     }
-    let view_faces: Vec<ViewFaces> =
-        cube_views.iter().zip(&predictions).map(|(view, faces)| ViewFaces { view: *view, faces }).collect();
+    let view_faces = ViewFaces::pair(&cube_views, &predictions);
     let refined = refine_views_with(solver, rgb, &view_faces, method, params, progress).await?;
     let mut predictions = predictions.into_iter();
     let faces = predictions.next().ok_or(SolveError::Internal("no view was predicted"))?;

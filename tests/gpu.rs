@@ -71,7 +71,7 @@ fn gpu_backend() -> Option<SolverBackend> {
 fn run(backend: &SolverBackend, c: &Case, params: &RefineParams) -> RefineResult {
     let views = CubeView::set(1 + c.more_views.len()).unwrap();
     let faces = std::iter::once(&c.preds).chain(&c.more_views);
-    let vf: Vec<ViewFaces> = views.iter().zip(faces).map(|(view, faces)| ViewFaces { view: *view, faces }).collect();
+    let vf = ViewFaces::pair(&views, faces);
     let params = RefineParams { views: vf.len(), ..params.clone() };
     pollster::block_on(refine_views_with(backend, &c.rgb, &vf, Method::Rpg360, &params, &mut |_| {})).unwrap()
 }

@@ -3,23 +3,16 @@
 #![cfg(all(not(target_arch = "wasm32"), feature = "onnx"))]
 
 use std::path::{Path, PathBuf};
-use std::process::Command;
 
 #[path = "common/model_cache.rs"]
 mod model_cache;
 
-fn bin() -> Command {
-    Command::new(env!("CARGO_BIN_EXE_rpg360"))
-}
+#[path = "common/cli.rs"]
+mod cli;
+use cli::{bin, s};
 
 fn tmp(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("rpg360-run-{}-{name}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    dir
-}
-
-fn s(p: &Path) -> &str {
-    p.to_str().unwrap()
+    cli::tmp("run", name)
 }
 
 #[test]

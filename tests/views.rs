@@ -4,8 +4,7 @@
 //! and reads every view's faces.
 #![cfg(not(target_arch = "wasm32"))]
 
-use std::path::{Path, PathBuf};
-use std::process::Command;
+use std::path::Path;
 
 use rpg360::geometry::{CubeFace, CubeView, ErpGrid, Image};
 use rpg360::metrics::{evaluate_depth, EvalOptions};
@@ -17,8 +16,18 @@ use rpg360::progress::run_ready;
 use rpg360::synth::{simulate_model, ModelErrors, RoomScene};
 
 #[cfg(feature = "onnx")]
+#[path = "common/cli.rs"]
+mod cli;
+#[cfg(feature = "onnx")]
 #[path = "common/model_cache.rs"]
 mod model_cache;
+#[cfg(feature = "onnx")]
+use cli::{bin, s};
+
+#[cfg(feature = "onnx")]
+fn tmp(name: &str) -> std::path::PathBuf {
+    cli::tmp("views", name)
+}
 
 fn refine_views(
     rgb: &Image<[f32; 3]>,
@@ -27,7 +36,7 @@ fn refine_views(
     params: &RefineParams,
 ) -> Result<RefineResult, SolveError> {
     let views = CubeView::set(faces.len()).unwrap();
-    let vf: Vec<ViewFaces> = views.iter().zip(faces).map(|(view, faces)| ViewFaces { view: *view, faces }).collect();
+    let vf = ViewFaces::pair(&views, faces);
     run_ready(refine_views_with(&CpuSolver, rgb, &vf, method, params, &mut |_| {})).unwrap()
 }
 
@@ -136,24 +145,6 @@ fn the_view_count_must_match_the_faces_given() {
     assert!(e.to_string().contains("cube face 6"), "{e}");
 }
 
-/// The same panorama turned by `shift` columns.
-fn roll<T: Copy>(img: &Image<T>, shift: usize) -> Image<T> {
-    let w = img.width;
-    Image::from_fn(w, img.height, |u, v| *img.at((u + shift) % w, v))
-}
-
-/// Median |s·a − b| / b, s the median ratio b / a (the yaw bench's measure).
-fn median_rel_difference(a: &[f32], b: &[f32]) -> f64 {
-    let ok: Vec<(f64, f64)> =
-        a.iter().zip(b).filter(|(x, y)| **x > 0.0 && **y > 0.0).map(|(&x, &y)| (x as f64, y as f64)).collect();
-    let median = |mut v: Vec<f64>| {
-        let mid = v.len() / 2;
-        *v.select_nth_unstable_by(mid, f64::total_cmp).1
-    };
-    let s = median(ok.iter().map(|(x, y)| y / x).collect());
-    median(ok.iter().map(|(x, y)| (s * x - y).abs() / y).collect())
-}
-
 #[cfg(feature = "onnx")]
 #[test]
 fn two_cubemaps_are_more_consistent_than_one_on_a_real_panorama_turned_45_degrees() {
@@ -172,26 +163,13 @@ fn two_cubemaps_are_more_consistent_than_one_on_a_real_panorama_turned_45_degree
                 .unwrap()
                 .refined
         };
-        let (base, turned) = (run(&rgb), run(&roll(&rgb, shift)));
-        median_rel_difference(&roll(&turned.radial_depth_m, width - shift).pixels, &base.radial_depth_m.pixels)
+        let (base, turned) = (run(&rgb), run(&rgb.roll_columns(shift)));
+        let back = turned.radial_depth_m.roll_columns(width - shift);
+        rpg360::metrics::median_scaled_rel_difference(&back.pixels, &base.radial_depth_m.pixels).unwrap()
     };
     let (one, two) = (inconsistency(1), inconsistency(2));
     eprintln!("da2_a0 at {width}, yaw 45°: median relative difference views 1 {one:.4}, views 2 {two:.4}");
     assert!(two < 0.8 * one, "views 2 ({two:.4}) is not clearly more consistent than views 1 ({one:.4})");
-}
-
-fn bin() -> Command {
-    Command::new(env!("CARGO_BIN_EXE_rpg360"))
-}
-
-fn tmp(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("rpg360-views-{}-{name}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    dir
-}
-
-fn s(p: &Path) -> &str {
-    p.to_str().unwrap()
 }
 
 #[cfg(feature = "onnx")]

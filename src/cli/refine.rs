@@ -286,8 +286,7 @@ pub fn refine_command(args: RefineArgs) -> CliResult<()> {
             last_level = p.level;
         }
     };
-    let view_faces: Vec<ViewFaces> =
-        cube_views.iter().zip(&views).map(|(view, faces)| ViewFaces { view: *view, faces }).collect();
+    let view_faces = ViewFaces::pair(&cube_views, &views);
     let result =
         pollster::block_on(refine_views_with(&backend, rgb, &view_faces, args.solver.method, &params, &mut report))
             .map_err(rpg360::Error::from)?;

@@ -20,6 +20,15 @@ impl<T: Clone> Image<T> {
     }
 }
 
+impl<T: Copy> Image<T> {
+    /// The panorama turned about the vertical by `shift` columns: column u of the result is
+    /// column (u + shift) mod W of `self` (a yaw of shift · 360°/W).
+    pub fn roll_columns(&self, shift: usize) -> Self {
+        let w = self.width.max(1);
+        Image::from_fn(self.width, self.height, |u, v| *self.at((u + shift) % w, v))
+    }
+}
+
 impl<T> Image<T> {
     /// Wraps a buffer, checking that it holds exactly `width * height` pixels.
     pub fn from_vec(what: &'static str, width: usize, height: usize, pixels: Vec<T>) -> Result<Self, GeometryError> {

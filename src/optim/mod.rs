@@ -495,10 +495,9 @@ pub async fn refine_views_with<S: Solver, P: ProgressSink + ?Sized>(
         (prepared, depth, normals, scales_aligned, Vec::new(), Backend::Cpu, why, prepare_seconds)
     };
     let full = &prepared.levels[prepared.levels.len() - 1];
-    let merged_depth = if view_scales.is_empty() {
-        full.depth_bar.clone()
-    } else {
-        prepare::view0_merged_depth(rgb, &started[0], params)?
+    let merged_depth = match &prepared.view0_merged_depth_m {
+        Some(d) => d.clone(),
+        None => full.depth_bar.clone(),
     };
     Ok(RefineResult {
         method,

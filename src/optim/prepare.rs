@@ -76,6 +76,10 @@ pub struct Prepared {
     /// Whether the faces came with model normals; without them, [`derive_normals_without_model`]
     /// replaces n̄ and m once the scales are aligned.
     pub model_normals: bool,
+    /// With several views: view 0's own merge at full resolution, every λ = 1, invalid pixels
+    /// filled and clamped to the depth range: what [`super::RefineResult::merged_depth_m`] shows
+    /// as "before alignment" (the fused D̄ is already aligned). `None` with one view.
+    pub view0_merged_depth_m: Option<Vec<f32>>,
 }
 
 /// Box-downsamples colour to `width`×`height`.
@@ -303,13 +307,34 @@ pub fn prepare_views(
     let model_normals = inputs.iter().all(|v| v.model_normals);
 
     // Several views: one joint alignment at full resolution, used to fuse every level.
+    let mut merged_full: Option<Vec<MergedView>> = None;
     let view_scales: Vec<[f32; 6]> = match (inputs.len(), method) {
         (1, _) => Vec::new(),
         (n, Method::Naive) => vec![[1.0; 6]; n],
         _ => {
             let merged: Vec<MergedView> = inputs.iter().map(|v| v.merge(full, face_size)).collect::<Result<_, _>>()?;
-            joint_scales(&merged, full.width(), full.height())
+            let scales = joint_scales(&merged, full.width(), full.height());
+            merged_full = Some(merged);
+            scales
         }
+    };
+    // The full-resolution merges of the alignment serve the last level, and view 0's alone is
+    // the "before alignment" image: each view is merged once per level.
+    let view0_merged_depth_m = if inputs.len() > 1 {
+        let own;
+        let m = match &merged_full {
+            Some(m) => &m[0],
+            None => {
+                own = inputs[0].merge(full, face_size)?;
+                &own
+            }
+        };
+        let mut depth = m.depth.clone();
+        fill_invalid(&mut depth, &m.valid, full.width(), full.height());
+        depth.iter_mut().for_each(|d| *d = d.clamp(params.min_depth_m, params.max_depth_m.max(params.min_depth_m)));
+        Some(depth)
+    } else {
+        None
     };
 
     let first = if method == Method::Rpg360 { 0 } else { LEVELS - 1 };
@@ -317,7 +342,13 @@ pub fn prepare_views(
     for l in first..LEVELS {
         let grid = level_grid(full, l)?;
         let (w, h) = (grid.width(), grid.height());
-        let mut merged: Vec<MergedView> = inputs.iter().map(|v| v.merge(grid, face_size)).collect::<Result<_, _>>()?;
+        let mut merged: Vec<MergedView> = match merged_full.take() {
+            Some(m) if l == LEVELS - 1 => m,
+            kept => {
+                merged_full = kept;
+                inputs.iter().map(|v| v.merge(grid, face_size)).collect::<Result<_, _>>()?
+            }
+        };
         let (mut depth_bar, valid, normals, face) = if merged.len() == 1 {
             let m = merged.remove(0);
             (m.depth, m.valid, m.normals, m.face)
@@ -354,26 +385,7 @@ pub fn prepare_views(
             noise_rel: None,
         });
     }
-    Ok((Prepared { levels, invalid_face_pixels: invalid, face_size, model_normals }, view_scales))
-}
-
-/// View 0's faces merged alone at full resolution with every λ = 1 (invalid pixels filled): what
-/// [`super::RefineResult::merged_depth_m`] shows as "before alignment" when several views were
-/// fused (the fused D̄ is already aligned).
-pub fn view0_merged_depth(
-    rgb: &Image<[f32; 3]>,
-    view: &ViewFaces,
-    params: &RefineParams,
-) -> Result<Vec<f32>, SolveError> {
-    let full = ErpGrid::new(rgb.width, rgb.height)?;
-    let face_size = face_size_of(&view.faces.z_depth_m)?;
-    let (depth, normals, _) = sanitise(view.faces, CubeFace::new(face_size)?);
-    let input = ViewInput { view: view.view, depth, normals, model_normals: false };
-    let m = input.merge(full, face_size)?;
-    let mut depth = m.depth;
-    fill_invalid(&mut depth, &m.valid, full.width(), full.height());
-    depth.iter_mut().for_each(|d| *d = d.clamp(params.min_depth_m, params.max_depth_m.max(params.min_depth_m)));
-    Ok(depth)
+    Ok((Prepared { levels, invalid_face_pixels: invalid, face_size, model_normals, view0_merged_depth_m }, view_scales))
 }
 
 /// Plane-fit window radius per level for depth-only faces, coarsest first (5×5 everywhere: a

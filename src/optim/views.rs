@@ -47,6 +47,12 @@ impl<'a> ViewFaces<'a> {
     pub fn front(faces: &'a FacePredictions) -> Self {
         Self { view: CubeView::FRONT, faces }
     }
+
+    /// Each cubemap of `views` with its faces, in order (view 0 first); the shorter list decides
+    /// the count, and the callers check that the counts match.
+    pub fn pair(views: &[CubeView], faces: impl IntoIterator<Item = &'a FacePredictions>) -> Vec<Self> {
+        views.iter().zip(faces).map(|(view, faces)| Self { view: *view, faces }).collect()
+    }
 }
 
 /// One view merged onto an ERP grid, before filling.

@@ -308,8 +308,7 @@ pub async fn refine_faces_with(
         let (z_depth_m, fit) = faces_to_metric(z_depth_m, kind, opts.params.camera_height_m).map_err(lib_err)?;
         views.push(FacePredictions { z_depth_m, normals_cam, per_face_affine: fit.is_some() });
     }
-    let view_faces: Vec<ViewFaces> =
-        cube_views.iter().zip(&views).map(|(view, faces)| ViewFaces { view: *view, faces }).collect();
+    let view_faces = ViewFaces::pair(&cube_views, &views);
     let backend = open_backend(opts.method, opts.backend).await?;
     let r = match refine_views_with(&backend, &pano.working, &view_faces, opts.method, &opts.params, &mut sink).await {
         Ok(r) => r,
