@@ -14,7 +14,8 @@ const CRC_TABLE = (() => {
   }
   return t;
 })();
-function crc32(buf) {
+/** CRC-32 (ISO 3309, as PNG and ZIP use). */
+export function crc32(buf) {
   let c = 0xffffffff;
   for (let i = 0; i < buf.length; i++) c = CRC_TABLE[(c ^ buf[i]) & 255] ^ (c >>> 8);
   return (c ^ 0xffffffff) >>> 0;

@@ -12,12 +12,10 @@ import fs from 'node:fs';
 import path from 'node:path';
 import http from 'node:http';
 import { chromium } from 'playwright-core';
+import { parseArgs } from './args.mjs';
 import * as png from './png.mjs';
 
-const args = Object.fromEntries(process.argv.slice(2).reduce((acc, a, i, all) => {
-  if (a.startsWith('--')) acc.push([a.slice(2), all[i + 1] && !all[i + 1].startsWith('--') ? all[i + 1] : 'true']);
-  return acc;
-}, []));
+const args = parseArgs();
 const URL_BASE = args.url ?? 'http://127.0.0.1:8360/';
 const SITE = path.resolve(args.site ?? '../../target/www-site');
 const OUT = path.resolve(args.out ?? 'out');

@@ -17,12 +17,10 @@
 import fs from 'node:fs';
 import path from 'node:path';
 import { chromium } from 'playwright-core';
+import { parseArgs } from './args.mjs';
 import * as png from './png.mjs';
 
-const args = Object.fromEntries(process.argv.slice(2).reduce((acc, a, i, all) => {
-  if (a.startsWith('--')) acc.push([a.slice(2), all[i + 1] && !all[i + 1].startsWith('--') ? all[i + 1] : 'true']);
-  return acc;
-}, []));
+const args = parseArgs();
 const URL_BASE = args.url ?? 'http://127.0.0.1:8360/';
 const SITE = path.resolve(args.site ?? '../../target/www-site');
 const OUT = path.resolve(args.out ?? 'out');
@@ -72,9 +70,8 @@ const files = [
   { name: 'd-room.png', mimeType: 'image/png', buffer: png.encode(W, H, 3, boxRoom()) },
 ];
 
-// ------------------------------------------------------------------ zip reader (independent of www/zip.js)
-const CRC = Array.from({ length: 256 }, (_, n) => { let c = n; for (let k = 0; k < 8; k++) c = c & 1 ? 0xedb88320 ^ (c >>> 1) : c >>> 1; return c >>> 0; });
-const crc32 = (b) => { let c = 0xffffffff; for (const x of b) c = CRC[(c ^ x) & 0xff] ^ (c >>> 8); return (c ^ 0xffffffff) >>> 0; };
+// ------------------------------------------------------------------ zip reader (the test's own, not www/zip.js)
+const crc32 = png.crc32; // the tests' own, not www/zip.js's
 function readZip(buf) {
   const eocd = buf.lastIndexOf(Buffer.from([0x50, 0x4b, 0x05, 0x06]));
   if (eocd < 0) throw new Error('no end of central directory');
