@@ -3,7 +3,8 @@
 # target/wasm-pkg/{rpg360.js, rpg360_bg.wasm, rpg360.d.ts}. ES module (--target web): works in
 # browsers, module workers, bundlers (Vite) and Node (init with the .wasm bytes).
 #   profile wasm-release (Cargo.toml: opt-level s, fat LTO, one codegen unit, stripped), then
-#   wasm-opt from the pinned npm binaryen (scripts/setup.sh) with $RPG360_WASM_OPT (default -Oz).
+#   wasm-opt from the pinned npm binaryen (scripts/setup.sh) with $RPG360_WASM_OPT (default -Oz;
+#   -O1 for --threads, see below).
 #   RPG360_WASM_PROFILE=release builds the opt-level 3 profile instead; RPG360_WASM_OPT=none skips
 #   wasm-opt; RPG360_WASM_OUT=DIR writes elsewhere (benches compare builds side by side).
 # --if-stale builds only when the package is missing or older than src/, shaders/ or Cargo.*.
@@ -33,7 +34,11 @@ if [ $if_stale = 1 ] && [ -f "$out/rpg360_bg.wasm" ] && [ -f "$out/rpg360.js" ] 
   exit 0
 fi
 profile=${RPG360_WASM_PROFILE:-wasm-release}
-wasm_opt=${RPG360_WASM_OPT:--Oz}
+# The threaded build (no raw-size budget: it is the fast path where the page is isolated) uses
+# -O1: measured at 1024×512 on the threaded page, as fast as -Oz (10.2–10.4 s both), smaller
+# over the wire (1.76 MB brotli against 1.83; 11.6 MB raw against 10.5) and 51 s of wasm-opt
+# instead of 243 s in a cold CI run. The plain build keeps -Oz for its 8 MB raw budget.
+if [ $threads = 1 ]; then wasm_opt=${RPG360_WASM_OPT:--O1}; else wasm_opt=${RPG360_WASM_OPT:--Oz}; fi
 
 t0=$(date +%s)
 if [ $threads = 1 ]; then
