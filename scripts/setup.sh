@@ -13,6 +13,8 @@ command -v node >/dev/null 2>&1 || need_apt+=(nodejs)
 command -v npm >/dev/null 2>&1 || need_apt+=(npm)
 command -v tar >/dev/null 2>&1 || need_apt+=(tar)
 command -v cc >/dev/null 2>&1 || need_apt+=(build-essential)
+# tests/e2e/modules.mjs reads the tour zip (with and without ZIP64) back with Python's zipfile.
+command -v python3 >/dev/null 2>&1 || need_apt+=(python3)
 # Software Vulkan (lavapipe) for the native GPU-solver tests; Chromium + chromedriver for the
 # browser tests (WebGPU through SwiftShader, which ships inside Chromium).
 [ -e /usr/share/vulkan/icd.d/lvp_icd.x86_64.json ] || [ -n "$(ls /usr/share/vulkan/icd.d/lvp_icd* 2>/dev/null)" ] || need_apt+=(mesa-vulkan-drivers libvulkan1)

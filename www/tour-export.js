@@ -68,10 +68,9 @@ export function tourJson(items, { version, exported = new Date() }) {
 export async function exportTour(db, items, { version }) {
   const doc = tourJson(items, { version });
   const entries = [];
-  const done = items.filter((it) => it.status === 'done');
-  for (let i = 0; i < done.length; i++) {
-    const it = done[i];
-    const folder = itemFolder(i + 1, it.name);
+  const byId = new Map(items.map((it) => [it.id, it]));
+  for (const { id, folder } of doc.panoramas) {
+    const it = byId.get(id);
     for (const f of it.files) {
       if (!TOUR_FILES[f.name]) continue; // depth.f32 and texture.jpg serve the page only
       const blob = await db.file(it.id, f.name);

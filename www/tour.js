@@ -6,7 +6,7 @@
 // has precedence: while it runs or waits, the tour waits (an item it interrupts runs again).
 // Test hooks: #tour[data-state] (idle | running | paused), li[data-status] per item.
 import { colourise } from './colormap.js';
-import { exportTour, itemFolder } from './tour-export.js';
+import { exportTour } from './tour-export.js';
 import { openTourDb, storageEstimate } from './tour-db.js';
 import { crc32 } from './zip.js';
 
@@ -25,8 +25,9 @@ async function canvasBlob(width, height, rgba, type, outSize = null) {
   return dst.convertToBlob({ type, quality: 0.85 });
 }
 
-async function withCrc(name, blob) {
-  return { name, blob, size: blob.size, crc32: crc32(new Uint8Array(await blob.arrayBuffer())) };
+/** A file to store, with its CRC-32 (from `bytes` when the caller has them, else read back). */
+async function withCrc(name, blob, bytes = null) {
+  return { name, blob, size: blob.size, crc32: crc32(bytes ?? new Uint8Array(await blob.arrayBuffer())) };
 }
 
 export function setupTour(store, status, engine, inputs) {
@@ -123,8 +124,8 @@ export function setupTour(store, status, engine, inputs) {
     const seconds = (performance.now() - tour.running.started) / 1000;
     try {
       const files = [];
-      for (const f of m.files) files.push(await withCrc(f.file, new Blob([f.bytes], { type: f.mime })));
-      files.push(await withCrc('depth.f32', new Blob([m.depth])));
+      for (const f of m.files) files.push(await withCrc(f.file, new Blob([f.bytes], { type: f.mime }), f.bytes));
+      files.push(await withCrc('depth.f32', new Blob([m.depth]), new Uint8Array(m.depth.buffer, m.depth.byteOffset, m.depth.byteLength)));
       files.push(await withCrc('texture.jpg', await canvasBlob(m.width, m.height, m.rgba, 'image/jpeg')));
       files.push(await withCrc('thumb.jpg', await canvasBlob(m.width, m.height, m.rgba, 'image/jpeg', THUMB)));
       const lo = m.stats.p02, hi = m.stats.p98 > lo ? m.stats.p98 : m.stats.max;
@@ -313,6 +314,5 @@ export function setupTour(store, status, engine, inputs) {
     /** Finished items in order, for VR stepping: Promise of the stored result of the k-th. */
     doneItems: () => tour.items.filter((x) => x.status === 'done'),
     load,
-    folderName: itemFolder,
   };
 }
