@@ -8,7 +8,7 @@ use crate::progress::{run_ready, ProgressSink, Stage};
 
 use super::graph::Graph;
 use super::lanes;
-use super::loss::{loss_and_gradient, loss_and_gradient_loaded, Gradient, LossParts, Node};
+use super::loss::{loss_and_gradient, loss_and_gradient_loaded, loss_and_step, Gradient, LossParts};
 use super::prepare::{Level, Problem};
 use super::solver::{
     drive, log_geomean, Backend, FinalVars, GradientParts, LevelKernels, LevelPlan, SolveOutput, Solver, StepRates,
@@ -117,47 +117,49 @@ fn adam_one(x: &mut f32, (m, v): &mut (f32, f32), g: f32, lr: f32, [b1, b2, eps]
     *x -= lr * (*m / c1) / ((*v / c2).sqrt() + eps);
 }
 
-/// The Adam step of every pixel's depth (then clamped to `[lo, hi]`) and normal, in one pass:
-/// the four variables of a pixel are the four lanes of one [`Vec4`], each lane computed exactly
-/// as [`adam_one`] would. `moments` holds per pixel the lanes' m and v.
-/// The pixels' n̂ and P for the next evaluation are written in the same pass.
-#[allow(clippy::too_many_arguments)]
-fn adam_pixels(
-    depth: &mut [f32],
-    normal: &mut [Vec3],
-    moments: &mut [[Vec4; 2]],
-    grad: &mut Gradient,
-    dirs: &[Vec3],
-    step: &StepRates,
-    [b1, b2, eps]: [f32; 3],
-    [lo, hi]: [f32; 2],
-) {
-    let lr = Vec4::new(step.lr_depth, step.lr_normal, step.lr_normal, step.lr_normal);
-    let (c1, c2) = (Vec4::splat(step.c1), Vec4::splat(step.c2));
-    let (b1, b2, eps) = (Vec4::splat(b1), Vec4::splat(b2), Vec4::splat(eps));
-    let (one_b1, one_b2) = (Vec4::ONE - b1, Vec4::ONE - b2);
-    let (grad_d, grad_n, nodes) = grad.step_view();
-    let work: Vec<_> = depth
-        .chunks_mut(ADAM_CHUNK)
-        .zip(normal.chunks_mut(ADAM_CHUNK))
-        .zip(moments.chunks_mut(ADAM_CHUNK))
-        .zip(nodes.chunks_mut(ADAM_CHUNK))
-        .enumerate()
-        .collect();
-    super::par::for_each_item(work, |(chunk, (((ds, ns), ms), nodes))| {
-        let base = chunk * ADAM_CHUNK;
-        let pixels = ds.iter_mut().zip(ns.iter_mut()).zip(ms.iter_mut()).zip(nodes.iter_mut());
-        for (k, (((d, nrm), [m, v]), node)) in pixels.enumerate() {
-            let (gd, gn) = (grad_d[base + k], grad_n[base + k]);
-            let g = Vec4::new(gd, gn.x, gn.y, gn.z);
-            *m = b1 * *m + one_b1 * g;
-            *v = b2 * *v + one_b2 * g * g;
-            let x = Vec4::new(*d, nrm.x, nrm.y, nrm.z) - lr * (*m / c1) / (lanes::sqrt(*v / c2) + eps);
-            *d = x.x.clamp(lo, hi);
-            *nrm = Vec3::new(x.y, x.z, x.w);
-            *node = Node::new(dirs[base + k], *d, *nrm);
+/// The Adam step of one pixel's depth (then clamped to `[lo, hi]`) and normal at once: the four
+/// variables are the four lanes of one [`Vec4`], each lane computed exactly as [`adam_one`]
+/// would. `moments` holds the lanes' m and v.
+#[derive(Clone, Copy)]
+struct PixelAdam {
+    lr: Vec4,
+    c1: Vec4,
+    c2: Vec4,
+    b1: Vec4,
+    b2: Vec4,
+    one_b1: Vec4,
+    one_b2: Vec4,
+    eps: Vec4,
+    lo: f32,
+    hi: f32,
+}
+
+impl PixelAdam {
+    fn new(step: &StepRates, [b1, b2, eps]: [f32; 3], [lo, hi]: [f32; 2]) -> Self {
+        let (b1, b2) = (Vec4::splat(b1), Vec4::splat(b2));
+        Self {
+            lr: Vec4::new(step.lr_depth, step.lr_normal, step.lr_normal, step.lr_normal),
+            c1: Vec4::splat(step.c1),
+            c2: Vec4::splat(step.c2),
+            b1,
+            b2,
+            one_b1: Vec4::ONE - b1,
+            one_b2: Vec4::ONE - b2,
+            eps: Vec4::splat(eps),
+            lo,
+            hi,
         }
-    });
+    }
+
+    #[inline(always)]
+    fn step(&self, d: &mut f32, nrm: &mut Vec3, [m, v]: &mut [Vec4; 2], gd: f32, gn: Vec3) {
+        let g = Vec4::new(gd, gn.x, gn.y, gn.z);
+        *m = self.b1 * *m + self.one_b1 * g;
+        *v = self.b2 * *v + self.one_b2 * g * g;
+        let x = Vec4::new(*d, nrm.x, nrm.y, nrm.z) - self.lr * (*m / self.c1) / (lanes::sqrt(*v / self.c2) + self.eps);
+        *d = x.x.clamp(self.lo, self.hi);
+        *nrm = Vec3::new(x.y, x.z, x.w);
+    }
 }
 
 /// Smallest λ a step may leave (before the gauge shift).
@@ -228,23 +230,38 @@ impl LevelKernels for CpuKernels<'_> {
         let params = self.params;
         let (lo, hi) = (params.min_depth_m, params.max_depth_m);
         for it in first..=last {
-            let parts = loss_and_gradient_loaded(level, graph, &v.depth, &v.normal, &v.scales, params, &mut v.grad);
-            losses.push(parts);
             let step = plan.step(params, it);
-            if !parts.total.is_finite() || !step.update {
-                break; // the driver reports the divergence; the last evaluation only records the loss
+            if !step.update {
+                // The last evaluation only records the loss.
+                losses.push(loss_and_gradient_loaded(
+                    level,
+                    graph,
+                    &v.depth,
+                    &v.normal,
+                    &v.scales,
+                    params,
+                    &mut v.grad,
+                ));
+                break;
             }
-            let (c1, c2) = (step.c1, step.c2);
-            adam_pixels(
+            // The loss at the current variables and, in the same pass, every pixel's Adam step.
+            let adam = PixelAdam::new(&step, params.adam, [lo, hi]);
+            let parts = loss_and_step(
+                level,
+                graph,
                 &mut v.depth,
                 &mut v.normal,
                 &mut v.moments,
+                &v.scales,
+                params,
                 &mut v.grad,
-                &level.dirs,
-                &step,
-                params.adam,
-                [lo, hi],
+                |d, nrm, mv, gd, gn| adam.step(d, nrm, mv, gd, gn),
             );
+            losses.push(parts);
+            if !parts.total.is_finite() {
+                break; // the driver reports the divergence
+            }
+            let (c1, c2) = (step.c1, step.c2);
             let gs: [f32; 6] = v.grad.scale.map(|g| g as f32);
             adam_step(&mut v.scales, &gs, &mut v.adam_s, step.lr_scale, params.adam, c1, c2);
             v.scales.iter_mut().for_each(|s| *s = s.max(MIN_SCALE));

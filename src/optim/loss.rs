@@ -148,7 +148,7 @@ pub fn loss_and_gradient(
 }
 
 /// [`loss_and_gradient`] when `grad` already holds n̂ and P of (`depth`, `normal`) (from
-/// [`Gradient::load`] or the previous step, [`Gradient::step_view`]).
+/// [`Gradient::load`] or the previous step, [`loss_and_step`]).
 pub(crate) fn loss_and_gradient_loaded(
     level: &Level,
     graph: &Graph,
@@ -178,13 +178,6 @@ impl Gradient {
                 *a = Acc::default();
             }
         });
-    }
-
-    /// What an optimiser step needs: ∂L/∂D and ∂L/∂n to read, and the per-pixel n̂ and P to
-    /// write for the updated variables ([`Node::new`]), so that the next evaluation can start
-    /// with [`loss_and_gradient_loaded`].
-    pub(crate) fn step_view(&mut self) -> (&[f32], &[Vec3], &mut [Node]) {
-        (&self.depth, &self.normal, &mut self.node)
     }
 }
 
@@ -346,9 +339,94 @@ fn pixel_edges(
     g + alpha * smooth.element_sum()
 }
 
-/// The per-pixel end of the gradient (scaling, data terms, the normalisation n̂ = n/‖n‖) and the
-/// reductions: the loss terms and ∂L/∂λ (in f64), per chunk then summed in chunk order so the
-/// result does not depend on the thread count.
+/// The constants of the per-pixel end of an evaluation.
+#[derive(Clone, Copy)]
+struct EndScales {
+    /// w_p / N.
+    planar: f32,
+    /// 1 / Σm.
+    data: f32,
+    /// w_d, w_n.
+    wd: f32,
+    wn: f32,
+}
+
+impl EndScales {
+    fn new(level: &Level, p: &RefineParams) -> Self {
+        Self {
+            planar: p.w_planar / level.len() as f32,
+            data: 1.0 / level.confidence_sum,
+            wd: p.w_depth,
+            wn: p.w_normal,
+        }
+    }
+}
+
+/// Pixel q's end of the gradient: the planar term's sums `acc` scaled, the L1 data terms, and
+/// the normalisation n̂ = n/‖n‖. Adds q's share of the reductions to `sums`; returns ∂L/∂D and
+/// ∂L/∂n.
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn pixel_end(
+    level: &Level,
+    q: usize,
+    depth: f32,
+    normal: Vec3,
+    nq: Vec3A,
+    acc: Acc,
+    planar: f32,
+    scale: &[f32; 6],
+    k: EndScales,
+    sums: &mut [f64; partial::LEN],
+) -> (f32, Vec3) {
+    let Acc { point: acc_point, nhat: acc_nhat } = acc;
+    let mut gd = acc_point.dot(Vec3A::from(level.dirs[q])) * k.planar;
+    let mut gn = acc_nhat * k.planar;
+    sums[partial::PLANAR] += planar as f64;
+    let m = level.confidence[q];
+    if m > 0.0 {
+        let c = level.face[q] as usize;
+        let r = depth - scale[c] * level.depth_bar[q];
+        gd += k.wd * sign(r) * m * k.data;
+        let dn = nq - Vec3A::from(level.normal_bar[q]);
+        gn += Vec3A::new(sign(dn.x), sign(dn.y), sign(dn.z)) * (k.wn * m * k.data);
+        let (m, dbar) = (m as f64, level.depth_bar[q] as f64);
+        let r = depth as f64 - scale[c] as f64 * dbar;
+        sums[partial::DEPTH] += r.abs() * m;
+        sums[partial::SCALE + c] -= k.wd as f64 * (sign(r as f32) as f64) * dbar * m;
+        sums[partial::NORMAL] += (dn.x.abs() + dn.y.abs() + dn.z.abs()) as f64 * m;
+    }
+    // Through the normalisation n̂ = n/‖n‖.
+    let len = Vec3A::from(normal).length().max(EPS_LENGTH);
+    (gd, ((gn - nq * nq.dot(gn)) / len).into())
+}
+
+/// The loss terms and ∂L/∂λ from the per-chunk partial sums, summed in chunk order (so the
+/// result does not depend on the thread count).
+fn reduce(level: &Level, p: &RefineParams, grad: &mut Gradient) -> LossParts {
+    let n = level.len();
+    let mut total = [0.0f64; partial::LEN];
+    for acc in grad.partials.iter() {
+        for (t, a) in total.iter_mut().zip(acc) {
+            *t += a;
+        }
+    }
+    let planar = total[partial::PLANAR] / n as f64;
+    let (l_d, l_n) = (total[partial::DEPTH], total[partial::NORMAL]);
+    let g_scale: [f64; 6] = std::array::from_fn(|c| total[partial::SCALE + c]);
+    let ds = EndScales::new(level, p).data as f64;
+    grad.scale = g_scale.map(|g| g * ds);
+    let (wd, wn) = (p.w_depth as f64, p.w_normal as f64);
+    LossParts {
+        total: p.w_planar as f64 * planar + wd * l_d * ds + wn * l_n * ds,
+        planar,
+        depth: l_d * ds,
+        normal: l_n * ds,
+    }
+}
+
+/// The per-pixel end of the gradient ([`pixel_end`]) into ∂L/∂D and ∂L/∂n, and the reductions.
+/// The accumulators are read and cleared for the next evaluation in the same pass.
 fn finish(
     level: &Level,
     depth: &[f32],
@@ -358,16 +436,13 @@ fn finish(
     grad: &mut Gradient,
 ) -> LossParts {
     let n = level.len();
-    let planar_scale = p.w_planar / n as f32;
-    let data_scale = 1.0 / level.confidence_sum;
-    let (wd, wn) = (p.w_depth, p.w_normal);
+    let k = EndScales::new(level, p);
     let Gradient { depth: depth_out, normal: normal_out, node, acc, planar, partials, .. } = grad;
     let (node, planar) = (&*node, &*planar);
     depth_out.resize(n, 0.0);
     normal_out.resize(n, Vec3::ZERO);
     partials.clear();
     partials.resize(n.div_ceil(CHUNK), [0.0; partial::LEN]);
-    // The accumulators are read and cleared for the next evaluation in the same pass.
     let work: Vec<_> = depth_out
         .chunks_mut(CHUNK)
         .zip(normal_out.chunks_mut(CHUNK))
@@ -380,48 +455,63 @@ fn finish(
         let mut sums = [0.0f64; partial::LEN];
         for (local, ((d_out, n_out), a)) in ds.iter_mut().zip(ns.iter_mut()).zip(accs.iter_mut()).enumerate() {
             let q = base + local;
-            let nq = node[q].nhat;
-            let Acc { point: acc_point, nhat: acc_nhat } = std::mem::take(a);
-            let mut gd = acc_point.dot(Vec3A::from(level.dirs[q])) * planar_scale;
-            let mut gn = acc_nhat * planar_scale;
-            sums[partial::PLANAR] += planar[q] as f64;
-            let m = level.confidence[q];
-            if m > 0.0 {
-                let c = level.face[q] as usize;
-                let r = depth[q] - scale[c] * level.depth_bar[q];
-                gd += wd * sign(r) * m * data_scale;
-                let dn = nq - Vec3A::from(level.normal_bar[q]);
-                gn += Vec3A::new(sign(dn.x), sign(dn.y), sign(dn.z)) * (wn * m * data_scale);
-                let (m, dbar) = (m as f64, level.depth_bar[q] as f64);
-                let r = depth[q] as f64 - scale[c] as f64 * dbar;
-                sums[partial::DEPTH] += r.abs() * m;
-                sums[partial::SCALE + c] -= wd as f64 * (sign(r as f32) as f64) * dbar * m;
-                sums[partial::NORMAL] += (dn.x.abs() + dn.y.abs() + dn.z.abs()) as f64 * m;
-            }
-            // Through the normalisation n̂ = n/‖n‖.
-            let len = Vec3A::from(normal[q]).length().max(EPS_LENGTH);
-            *d_out = gd;
-            *n_out = ((gn - nq * nq.dot(gn)) / len).into();
+            let acc = std::mem::take(a);
+            (*d_out, *n_out) =
+                pixel_end(level, q, depth[q], normal[q], node[q].nhat, acc, planar[q], scale, k, &mut sums);
         }
         *part = sums;
     });
-    let mut total = [0.0f64; partial::LEN];
-    for acc in partials.iter() {
-        for (t, a) in total.iter_mut().zip(acc) {
-            *t += a;
+    reduce(level, p, grad)
+}
+
+/// One evaluation and, in the same pass over the pixels, each pixel's optimiser step: `step`
+/// gets pixel q's depth, normal and optimiser state with ∂L/∂D and ∂L/∂n, and updates them
+/// (the per-pixel gradient is never stored). n̂ and P of the updated variables are written for
+/// the next evaluation. Returns the loss at the variables before the step; ∂L/∂λ is in
+/// `grad.scale`. The same arithmetic as [`loss_and_gradient_loaded`] followed by the step.
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn loss_and_step<M: Send>(
+    level: &Level,
+    graph: &Graph,
+    depth: &mut [f32],
+    normal: &mut [Vec3],
+    state: &mut [M],
+    scale: &[f32; 6],
+    p: &RefineParams,
+    grad: &mut Gradient,
+    step: impl Fn(&mut f32, &mut Vec3, &mut M, f32, Vec3) + Sync + Send,
+) -> LossParts {
+    edge_pass(graph, level.grid.width(), &grad.node, &mut grad.acc, &mut grad.planar, p.alpha);
+    let n = level.len();
+    let k = EndScales::new(level, p);
+    let Gradient { node, acc, planar, partials, .. } = &mut *grad;
+    let planar = &*planar;
+    partials.clear();
+    partials.resize(n.div_ceil(CHUNK), [0.0; partial::LEN]);
+    let work: Vec<_> = depth
+        .chunks_mut(CHUNK)
+        .zip(normal.chunks_mut(CHUNK))
+        .zip(state.chunks_mut(CHUNK))
+        .zip(node.chunks_mut(CHUNK))
+        .zip(acc.chunks_mut(CHUNK))
+        .zip(partials.iter_mut())
+        .enumerate()
+        .collect();
+    let dirs = &level.dirs;
+    par::for_each_item(work, |(chunk, (((((ds, ns), ms), nodes), accs), part))| {
+        let base = chunk * CHUNK;
+        let mut sums = [0.0f64; partial::LEN];
+        let pixels = ds.iter_mut().zip(ns.iter_mut()).zip(ms.iter_mut()).zip(nodes.iter_mut()).zip(accs.iter_mut());
+        for (local, ((((d, nrm), m), nd), a)) in pixels.enumerate() {
+            let q = base + local;
+            let acc = std::mem::take(a);
+            let (gd, gn) = pixel_end(level, q, *d, *nrm, nd.nhat, acc, planar[q], scale, k, &mut sums);
+            step(d, nrm, m, gd, gn);
+            *nd = Node::new(dirs[q], *d, *nrm);
         }
-    }
-    let planar = total[partial::PLANAR] / n as f64;
-    let (l_d, l_n) = (total[partial::DEPTH], total[partial::NORMAL]);
-    let g_scale: [f64; 6] = std::array::from_fn(|c| total[partial::SCALE + c]);
-    let ds = data_scale as f64;
-    grad.scale = g_scale.map(|g| g * ds);
-    LossParts {
-        total: p.w_planar as f64 * planar + wd as f64 * l_d * ds + wn as f64 * l_n * ds,
-        planar,
-        depth: l_d * ds,
-        normal: l_n * ds,
-    }
+        *part = sums;
+    });
+    reduce(level, p, grad)
 }
 
 #[cfg(test)]
@@ -447,6 +537,47 @@ mod tests {
         let problem = crate::optim::prepare::Problem::new(prepared, &[1.0; 6], &params).unwrap();
         let (level, graph) = problem.level(0);
         (level.clone(), graph.clone(), params)
+    }
+
+    /// The fused pass (evaluation + each pixel's step) hands every pixel exactly the gradient
+    /// that the plain evaluation writes, returns the same loss and ∂L/∂λ, and leaves n̂ and P of
+    /// the stepped variables for the next evaluation.
+    #[test]
+    fn the_fused_step_sees_the_plain_gradient_bit_for_bit() {
+        let (level, graph, params) = small_problem();
+        let n = level.len();
+        let mut rng = SplitMix64::new(11);
+        let scale = [1.02f32, 0.98, 1.0, 1.01, 0.99, 1.03];
+        let depth: Vec<f32> = (0..n).map(|i| level.depth_bar[i] * (1.0 + 0.05 * rng.gaussian())).collect();
+        let normal: Vec<Vec3> = (0..n)
+            .map(|i| level.normal_bar[i] + 0.2 * Vec3::new(rng.gaussian(), rng.gaussian(), rng.gaussian()))
+            .collect();
+        let mut plain = Gradient::zeros(n);
+        let parts = loss_and_gradient(&level, &graph, &depth, &normal, &scale, &params, &mut plain);
+
+        let mut fused = Gradient::zeros(n);
+        fused.load(&level, &depth, &normal);
+        let (mut d, mut nr) = (depth.clone(), normal.clone());
+        let mut seen = vec![(0.0f32, Vec3::ZERO); n];
+        let step = |d: &mut f32, nrm: &mut Vec3, s: &mut (f32, Vec3), gd: f32, gn: Vec3| {
+            *s = (gd, gn);
+            *d *= 1.01;
+            *nrm += Vec3::X * 0.1;
+        };
+        let fused_parts = loss_and_step(&level, &graph, &mut d, &mut nr, &mut seen, &scale, &params, &mut fused, step);
+        assert_eq!(fused_parts, parts);
+        assert_eq!(fused.scale, plain.scale);
+        for (i, (s, (gd, gn))) in seen.iter().zip(plain.depth.iter().zip(&plain.normal)).enumerate() {
+            assert_eq!(s.0.to_bits(), gd.to_bits(), "∂L/∂D[{i}]");
+            assert_eq!(s.1.to_array().map(f32::to_bits), gn.to_array().map(f32::to_bits), "∂L/∂n[{i}]");
+        }
+        // The next evaluation starts from the stepped variables' n̂ and P.
+        let mut reloaded = Gradient::zeros(n);
+        reloaded.load(&level, &d, &nr);
+        let next = loss_and_gradient_loaded(&level, &graph, &d, &nr, &scale, &params, &mut fused);
+        let fresh = loss_and_gradient_loaded(&level, &graph, &d, &nr, &scale, &params, &mut reloaded);
+        assert_eq!(next, fresh);
+        assert_ne!(next, parts, "the step changed the variables");
     }
 
     #[test]
