@@ -401,9 +401,15 @@ fn pixel_end(
     (gd, ((gn - nq * nq.dot(gn)) / len).into())
 }
 
+/// Empties the per-chunk partial sums for an evaluation of `n` pixels.
+fn clear_partials(partials: &mut Vec<[f64; partial::LEN]>, n: usize) {
+    partials.clear();
+    partials.resize(n.div_ceil(CHUNK), [0.0; partial::LEN]);
+}
+
 /// The loss terms and ∂L/∂λ from the per-chunk partial sums, summed in chunk order (so the
 /// result does not depend on the thread count).
-fn reduce(level: &Level, p: &RefineParams, grad: &mut Gradient) -> LossParts {
+fn reduce(level: &Level, p: &RefineParams, k: EndScales, grad: &mut Gradient) -> LossParts {
     let n = level.len();
     let mut total = [0.0f64; partial::LEN];
     for acc in grad.partials.iter() {
@@ -414,7 +420,7 @@ fn reduce(level: &Level, p: &RefineParams, grad: &mut Gradient) -> LossParts {
     let planar = total[partial::PLANAR] / n as f64;
     let (l_d, l_n) = (total[partial::DEPTH], total[partial::NORMAL]);
     let g_scale: [f64; 6] = std::array::from_fn(|c| total[partial::SCALE + c]);
-    let ds = EndScales::new(level, p).data as f64;
+    let ds = k.data as f64;
     grad.scale = g_scale.map(|g| g * ds);
     let (wd, wn) = (p.w_depth as f64, p.w_normal as f64);
     LossParts {
@@ -441,8 +447,7 @@ fn finish(
     let (node, planar) = (&*node, &*planar);
     depth_out.resize(n, 0.0);
     normal_out.resize(n, Vec3::ZERO);
-    partials.clear();
-    partials.resize(n.div_ceil(CHUNK), [0.0; partial::LEN]);
+    clear_partials(partials, n);
     let work: Vec<_> = depth_out
         .chunks_mut(CHUNK)
         .zip(normal_out.chunks_mut(CHUNK))
@@ -461,7 +466,7 @@ fn finish(
         }
         *part = sums;
     });
-    reduce(level, p, grad)
+    reduce(level, p, k, grad)
 }
 
 /// One evaluation and, in the same pass over the pixels, each pixel's optimiser step: `step`
@@ -486,8 +491,7 @@ pub(crate) fn loss_and_step<M: Send>(
     let k = EndScales::new(level, p);
     let Gradient { node, acc, planar, partials, .. } = &mut *grad;
     let planar = &*planar;
-    partials.clear();
-    partials.resize(n.div_ceil(CHUNK), [0.0; partial::LEN]);
+    clear_partials(partials, n);
     let work: Vec<_> = depth
         .chunks_mut(CHUNK)
         .zip(normal.chunks_mut(CHUNK))
@@ -511,7 +515,7 @@ pub(crate) fn loss_and_step<M: Send>(
         }
         *part = sums;
     });
-    reduce(level, p, grad)
+    reduce(level, p, k, grad)
 }
 
 #[cfg(test)]
