@@ -2,7 +2,10 @@
 // pipeline (decode, FastDepth on six faces, prepare, align, solve) on the CPU path, repeated, with
 // the median of each stage. Used to compare release profiles (opt-level, LTO, wasm-opt): the issue's
 // rule is that a leaner wasm may not be more than 5 % slower at inference or solve.
-//   node benches/wasm_node.mjs [--pkg DIR] [--image PNG] [--width W] [--runs N] [--label TEXT]
+//   node benches/wasm_node.mjs [--pkg DIR] [--image PNG] [--width W] [--working-width W] [--face-size F] [--runs N] [--label TEXT]
+// --width W refuses a panorama over W×W/2 pixels (maxPixels); --working-width W resizes it to
+// W wide first (the page's "working width"); --face-size F sets the cube faces' size (default: the
+// working width / 4). A small working width with --face-size 256 makes a run mostly inference.
 // Prints one line per run and a final "RESULT" line (JSON) with the medians in seconds.
 import fs from 'node:fs';
 import path from 'node:path';
@@ -37,6 +40,10 @@ const width = opt('--width', null);
 // One cubemap unless --views says otherwise (issue 14's figures are for the paper's cubemap).
 const options = { backend: 'cpu', method: 'rpg360', views: Number(opt('--views', '1')) };
 if (width) options.maxPixels = Number(width) * Number(width) / 2;
+const workingWidth = opt('--working-width', null);
+if (workingWidth) options.workingWidth = Number(workingWidth);
+const faceSize = opt('--face-size', null);
+if (faceSize) options.faceSize = Number(faceSize);
 
 const stages = {};
 for (let i = 0; i < runs; i++) {

@@ -246,9 +246,10 @@ impl Band<'_> {
     #[inline(always)]
     fn run(self, planar: &mut [f32]) {
         let Band { first, graph, node, acc, acc_base, alpha } = self;
-        let mut plane_blocks: Vec<([usize; 4], Vec4)> = Vec::with_capacity(graph.k.div_ceil(4));
+        let mut blocks = vec![([0usize; 4], Vec4::ZERO); graph.k.div_ceil(4)];
+        let node = &node[acc_base..];
         for (local, planar_out) in planar.iter_mut().enumerate() {
-            *planar_out = pixel_edges(first + local, graph, node, acc, acc_base, alpha, &mut plane_blocks);
+            *planar_out = pixel_edges(first + local, graph, node, acc, acc_base, alpha, &mut blocks);
         }
     }
 
@@ -263,8 +264,16 @@ impl Band<'_> {
 
 /// Pixel i's edges, four at a time (lanes = edges; a last partial block is padded with i
 /// itself at weight 0, which adds nothing): its own terms into `acc[i]`, and the terms that
-/// land on each neighbour j into `acc[j]` (`acc` holds pixels from `acc_base` on). Returns
+/// land on each neighbour j into `acc[j]`. `node` and `acc` both start at pixel `acc_base`
+/// (the band's first writable row), so that one index serves both. Returns
 /// g_i + α Σ_j w_ij h_ij.
+///
+/// Three short loops over the pixel's blocks instead of one: the normal term (reads n̂_j), the
+/// point-to-plane term (reads P_j) and the scatter of ∂g_i/∂P_j (needs g_i, known only after
+/// all of i's edges). Each loop's live values fit the 16 SSE/AVX registers, where one loop over
+/// both terms spilled to the stack on every block; every sum is still taken in block order, so
+/// the results are the same bits as the single loop's. Each neighbour index is checked once,
+/// when the blocks are filled, instead of at each of its three uses.
 #[inline(always)]
 fn pixel_edges(
     i: usize,
@@ -273,39 +282,47 @@ fn pixel_edges(
     acc: &mut [Acc],
     acc_base: usize,
     alpha: f32,
-    plane_blocks: &mut Vec<([usize; 4], Vec4)>,
+    blocks: &mut [([usize; 4], Vec4)],
 ) -> f32 {
     let k = graph.k;
-    let Node { nhat: ni, point: pi } = node[i];
+    let local = i - acc_base;
+    let Node { nhat: ni, point: pi } = node[local];
     let (nx, ny, nz) = (Vec4::splat(ni.x), Vec4::splat(ni.y), Vec4::splat(ni.z));
-    let (px, py, pz) = (Vec4::splat(pi.x), Vec4::splat(pi.y), Vec4::splat(pi.z));
-    let eps_n = Vec4::splat(EPS_NORMAL);
-    let mut sum_e2 = Vec4::ZERO;
-    let mut sum_we = Vec4::ZERO;
-    let mut gp = [Vec4::ZERO; 3];
-    let mut smooth = Vec4::ZERO;
-    let mut gs = [Vec4::ZERO; 3];
-    plane_blocks.clear();
     let nbr = &graph.nbr[i * k..(i + 1) * k];
     let weight = &graph.weight[i * k..(i + 1) * k];
-    for (js, ws) in nbr.chunks(4).zip(weight.chunks(4)) {
-        let mut j = [i; 4];
-        let mut w = [0.0f32; 4];
-        for l in 0..js.len() {
-            (j[l], w[l]) = (js[l] as usize, ws[l]);
+    // The blocks' neighbours (relative to `acc_base`) and weights. Every index is checked here
+    // against `acc`, which is no longer than `node` (asserted below): the loops after this one
+    // index both without further checks. No call inside those loops either: a possible one,
+    // such as a growing Vec's, makes the compiler keep every lane vector on the stack.
+    assert!(acc.len() <= node.len() && local < acc.len());
+    let limit = acc.len();
+    let rel = |j: u32| {
+        let r = (j as usize).wrapping_sub(acc_base);
+        assert!(r < limit, "neighbour {j} of pixel {i} outside the band's rows");
+        r
+    };
+    let blocks = &mut blocks[..k.div_ceil(4)];
+    let (js4, js_rest) = nbr.split_at(k - k % 4);
+    let ws4 = &weight[..js4.len()];
+    for ((b, js), ws) in blocks.iter_mut().zip(js4.chunks_exact(4)).zip(ws4.chunks_exact(4)) {
+        *b = ([rel(js[0]), rel(js[1]), rel(js[2]), rel(js[3])], Vec4::from_slice(ws));
+    }
+    if !js_rest.is_empty() {
+        let (mut j, mut w) = ([local; 4], [0.0f32; 4]);
+        for (l, (&jl, &wl)) in js_rest.iter().zip(&weight[js4.len()..]).enumerate() {
+            (j[l], w[l]) = (rel(jl), wl);
         }
-        let w = Vec4::from_array(w);
-        let q = [node[j[0]], node[j[1]], node[j[2]], node[j[3]]];
-        let [qx, qy, qz] = lanes::transpose(q[0].point, q[1].point, q[2].point, q[3].point);
-        let [mx, my, mz] = lanes::transpose(q[0].nhat, q[1].nhat, q[2].nhat, q[3].nhat);
-        let (dx, dy, dz) = (px - qx, py - qy, pz - qz);
-        let e = w * (nx * dx + ny * dy + nz * dz);
-        let ew = e * w;
-        sum_e2 += e * e;
-        sum_we += ew;
-        gp[0] += dx * ew;
-        gp[1] += dy * ew;
-        gp[2] += dz * ew;
+        blocks[blocks.len() - 1] = (j, Vec4::from_array(w));
+    }
+    // SAFETY (all three): every j in `blocks` is < acc.len() <= node.len() (checked above).
+    let node_at = |j: usize| unsafe { *node.get_unchecked(j) };
+    // h_ij = √(‖n̂_i − n̂_j‖² + ε_n): Σ w h, ∂/∂n̂_i, and ∂h_ij/∂n̂_j = −(n̂_i − n̂_j)/h_ij to j.
+    let eps_n = Vec4::splat(EPS_NORMAL);
+    let mut smooth = Vec4::ZERO;
+    let mut gs = [Vec4::ZERO; 3];
+    for &(j, w) in blocks.iter() {
+        let [mx, my, mz] =
+            lanes::transpose(node_at(j[0]).nhat, node_at(j[1]).nhat, node_at(j[2]).nhat, node_at(j[3]).nhat);
         let (ex, ey, ez) = (nx - mx, ny - my, nz - mz);
         let h = lanes::sqrt(ex * ex + ey * ey + ez * ez + eps_n);
         let f = w / h;
@@ -313,27 +330,43 @@ fn pixel_edges(
         gs[0] += ex * f;
         gs[1] += ey * f;
         gs[2] += ez * f;
-        // ∂h_ij/∂n̂_j = −(n̂_i − n̂_j)/h_ij.
         let af = f * alpha;
         let to_j = lanes::untranspose(ex * af, ey * af, ez * af);
         for l in 0..4 {
-            acc[j[l] - acc_base].nhat -= to_j[l];
+            unsafe { acc.get_unchecked_mut(j[l]) }.nhat -= to_j[l];
         }
-        plane_blocks.push((j, ew));
+    }
+    // e_ij = w_ij n̂_i·(P_i − P_j): Σ e², Σ e w, and Σ e w (P_i − P_j); e w kept for the scatter.
+    let (px, py, pz) = (Vec4::splat(pi.x), Vec4::splat(pi.y), Vec4::splat(pi.z));
+    let mut sum_e2 = Vec4::ZERO;
+    let mut sum_we = Vec4::ZERO;
+    let mut gp = [Vec4::ZERO; 3];
+    for (j, w) in blocks.iter_mut() {
+        let [qx, qy, qz] =
+            lanes::transpose(node_at(j[0]).point, node_at(j[1]).point, node_at(j[2]).point, node_at(j[3]).point);
+        let (dx, dy, dz) = (px - qx, py - qy, pz - qz);
+        let e = *w * (nx * dx + ny * dy + nz * dz);
+        let ew = e * *w;
+        sum_e2 += e * e;
+        sum_we += ew;
+        gp[0] += dx * ew;
+        gp[1] += dy * ew;
+        gp[2] += dz * ew;
+        *w = ew;
     }
     let g = (sum_e2.element_sum() + EPS_PLANE).sqrt();
     let inv_g = 1.0 / g;
     // ∂g_i/∂P_j = −(e_ij/g_i) w_ij n̂_i.
-    for &(j, ew) in plane_blocks.iter() {
+    for &(j, ew) in blocks.iter() {
         let c = ew * inv_g;
         let to_j = lanes::untranspose(nx * c, ny * c, nz * c);
         for l in 0..4 {
-            acc[j[l] - acc_base].point -= to_j[l];
+            unsafe { acc.get_unchecked_mut(j[l]) }.point -= to_j[l];
         }
     }
     let grad_n_plane = Vec3A::new(gp[0].element_sum(), gp[1].element_sum(), gp[2].element_sum());
     let grad_n_smooth = Vec3A::new(gs[0].element_sum(), gs[1].element_sum(), gs[2].element_sum());
-    let own = &mut acc[i - acc_base];
+    let own = &mut acc[local];
     own.point += ni * (sum_we.element_sum() * inv_g);
     own.nhat += grad_n_plane * inv_g + grad_n_smooth * alpha;
     g + alpha * smooth.element_sum()
