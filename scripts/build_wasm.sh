@@ -2,7 +2,7 @@
 # Builds the wasm-pack package that www/ and the npm package import (never src/ directly):
 # target/wasm-pkg/{rpg360.js, rpg360_bg.wasm, rpg360.d.ts}. ES module (--target web): works in
 # browsers, module workers, bundlers (Vite) and Node (init with the .wasm bytes).
-#   profile wasm-release (Cargo.toml: opt-level s, fat LTO, one codegen unit, stripped), then
+#   profile wasm-release (Cargo.toml: opt-level z, the crate itself 3, fat LTO, one codegen unit), then
 #   wasm-opt from the pinned npm binaryen (scripts/setup.sh) with $RPG360_WASM_OPT (default -Oz;
 #   -O1 for --threads, see below).
 #   RPG360_WASM_PROFILE=release builds the opt-level 3 profile instead; RPG360_WASM_OPT=none skips
@@ -33,7 +33,8 @@ if [ $if_stale = 1 ] && [ -f "$out/rpg360_bg.wasm" ] && [ -f "$out/rpg360.js" ] 
   log "$out is up to date"
   exit 0
 fi
-profile=${RPG360_WASM_PROFILE:-wasm-release}
+# The threaded build has a profile of its own (Cargo.toml: tract at opt-level 3 as well).
+if [ $threads = 1 ]; then profile=${RPG360_WASM_PROFILE:-wasm-threads}; else profile=${RPG360_WASM_PROFILE:-wasm-release}; fi
 # The threaded build (no raw-size budget: it is the fast path where the page is isolated) uses
 # -O1: measured at 1024×512 on the threaded page, as fast as -Oz (10.2–10.4 s both), smaller
 # over the wire (1.76 MB brotli against 1.83; 11.6 MB raw against 10.5) and 51 s of wasm-opt
