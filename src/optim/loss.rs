@@ -560,6 +560,10 @@ mod tests {
     use crate::synth::{RoomScene, SplitMix64};
 
     fn small_problem() -> (Level, Graph, RefineParams) {
+        small_problem_with(RefineParams::default())
+    }
+
+    fn small_problem_with(params: RefineParams) -> (Level, Graph, RefineParams) {
         let grid = ErpGrid::new(64, 32).unwrap();
         let scene = RoomScene::random(4);
         let rgb = scene.render_erp(grid).rgb;
@@ -569,7 +573,6 @@ mod tests {
             normals_cam: Some(faces.normals_cam),
             per_face_affine: false,
         };
-        let params = RefineParams::default();
         let prepared = prepare(&rgb, &preds, &params, crate::optim::Method::Seam).unwrap();
         let problem = crate::optim::prepare::Problem::new(prepared, &[1.0; 6], &params).unwrap();
         let (level, graph) = problem.level(0);
@@ -619,7 +622,18 @@ mod tests {
 
     #[test]
     fn gradient_matches_central_finite_differences() {
-        let (level, graph, params) = small_problem();
+        check_gradient_against_finite_differences(small_problem());
+    }
+
+    /// K = 13: the edge pass's last block of four is partial (padded with i at weight 0).
+    #[test]
+    fn gradient_matches_finite_differences_with_a_partial_last_block() {
+        let problem = small_problem_with(RefineParams { neighbours: 13, ..Default::default() });
+        assert_eq!(problem.1.k % 4, 1);
+        check_gradient_against_finite_differences(problem);
+    }
+
+    fn check_gradient_against_finite_differences((level, graph, params): (Level, Graph, RefineParams)) {
         let n = level.len();
         let mut rng = SplitMix64::new(99);
         // A generic point: depth and normals perturbed away from every kink.
