@@ -230,6 +230,13 @@ fn edge_pass(graph: &Graph, width: usize, node: &[Node], acc: &mut [Acc], planar
     }
 }
 
+/// The smallest and the largest index in `nbr` ((u32::MAX, 0) when empty): two plain
+/// reductions, which the compiler turns into vector min/max.
+#[inline(always)]
+fn neighbour_range(nbr: &[u32]) -> (u32, u32) {
+    (nbr.iter().copied().fold(u32::MAX, u32::min), nbr.iter().copied().fold(0, u32::max))
+}
+
 /// One band of the edge pass: its pixels from `first` on, and the accumulators it may write
 /// (`acc`, holding pixels from `acc_base` on).
 struct Band<'a> {
@@ -243,13 +250,33 @@ struct Band<'a> {
 
 impl Band<'_> {
     /// Runs the band, writing each pixel's g_i + α Σ_j w_ij h_ij to `planar`.
+    ///
+    /// Checks once, for the whole band, what [`pixel_edges`] relies on: the band's pixels and
+    /// every neighbour of theirs lie in the rows it may write (`acc`), and `node` covers them.
     #[inline(always)]
     fn run(self, planar: &mut [f32]) {
         let Band { first, graph, node, acc, acc_base, alpha } = self;
-        let mut blocks = vec![([0usize; 4], Vec4::ZERO); graph.k.div_ceil(4)];
+        let k = graph.k;
         let node = &node[acc_base..];
+        let pixels = planar.len();
+        assert!(acc.len() <= node.len(), "the band's accumulators outrun its nodes");
+        assert!(
+            first >= acc_base && first - acc_base + pixels <= acc.len(),
+            "band pixels {first}..{} outside its rows",
+            first + pixels
+        );
+        let nbr = &graph.nbr[first * k..(first + pixels) * k];
+        let (lo, hi) = neighbour_range(nbr);
+        assert!(
+            nbr.is_empty() || (lo as usize >= acc_base && (hi as usize) < acc_base + acc.len()),
+            "a neighbour of band pixels {first}..{} outside the band's rows",
+            first + pixels
+        );
+        let mut blocks = vec![([0usize; 4], Vec4::ZERO); k.div_ceil(4)];
         for (local, planar_out) in planar.iter_mut().enumerate() {
-            *planar_out = pixel_edges(first + local, graph, node, acc, acc_base, alpha, &mut blocks);
+            // SAFETY: pixel `first + local` and all its neighbours are within `acc` (checked
+            // above for the whole band), and `acc` is no longer than `node`.
+            *planar_out = unsafe { pixel_edges(first + local, graph, node, acc, acc_base, alpha, &mut blocks) };
         }
     }
 
@@ -265,17 +292,22 @@ impl Band<'_> {
 /// Pixel i's edges, four at a time (lanes = edges; a last partial block is padded with i
 /// itself at weight 0, which adds nothing): its own terms into `acc[i]`, and the terms that
 /// land on each neighbour j into `acc[j]`. `node` and `acc` both start at pixel `acc_base`
-/// (the band's first writable row), so that one index serves both. Returns
+/// (the band's first writable row), so that one offset serves both. Returns
 /// g_i + α Σ_j w_ij h_ij.
 ///
 /// Three short loops over the pixel's blocks instead of one: the normal term (reads n̂_j), the
 /// point-to-plane term (reads P_j) and the scatter of ∂g_i/∂P_j (needs g_i, known only after
 /// all of i's edges). Each loop's live values fit the 16 SSE/AVX registers, where one loop over
-/// both terms spilled to the stack on every block; every sum is still taken in block order, so
-/// the results are the same bits as the single loop's. Each neighbour index is checked once,
-/// when the blocks are filled, instead of at each of its three uses.
+/// both terms spilled to the stack on every block; every sum is still taken in block order.
+/// The blocks hold each neighbour as a byte offset into `node` and `acc` (the same for both:
+/// [`Node`] and [`Acc`] have one size), computed once per pixel, so that the three loops only
+/// load it.
+///
+/// # Safety
+/// Pixel i and every neighbour of it in `graph` lie in `acc_base .. acc_base + acc.len()`, and
+/// `acc.len() <= node.len()` ([`Band::run`] checks both once per band).
 #[inline(always)]
-fn pixel_edges(
+unsafe fn pixel_edges(
     i: usize,
     graph: &Graph,
     node: &[Node],
@@ -284,38 +316,37 @@ fn pixel_edges(
     alpha: f32,
     blocks: &mut [([usize; 4], Vec4)],
 ) -> f32 {
+    const _: () = assert!(std::mem::size_of::<Node>() == std::mem::size_of::<Acc>());
+    const SIZE: usize = std::mem::size_of::<Node>();
     let k = graph.k;
     let local = i - acc_base;
     let Node { nhat: ni, point: pi } = node[local];
     let (nx, ny, nz) = (Vec4::splat(ni.x), Vec4::splat(ni.y), Vec4::splat(ni.z));
     let nbr = &graph.nbr[i * k..(i + 1) * k];
     let weight = &graph.weight[i * k..(i + 1) * k];
-    // The blocks' neighbours (relative to `acc_base`) and weights. Every index is checked here
-    // against `acc`, which is no longer than `node` (asserted below): the loops after this one
-    // index both without further checks. No call inside those loops either: a possible one,
-    // such as a growing Vec's, makes the compiler keep every lane vector on the stack.
-    assert!(acc.len() <= node.len() && local < acc.len());
-    let limit = acc.len();
-    let rel = |j: u32| {
-        let r = (j as usize).wrapping_sub(acc_base);
-        assert!(r < limit, "neighbour {j} of pixel {i} outside the band's rows");
-        r
-    };
+    // The blocks' neighbours (byte offsets from `acc_base`) and weights. No call inside the
+    // loops after this one: a possible one, such as a growing Vec's, makes the compiler keep
+    // every lane vector on the stack.
+    let off = |j: u32| (j as usize - acc_base) * SIZE;
     let blocks = &mut blocks[..k.div_ceil(4)];
     let (js4, js_rest) = nbr.split_at(k - k % 4);
     let ws4 = &weight[..js4.len()];
     for ((b, js), ws) in blocks.iter_mut().zip(js4.chunks_exact(4)).zip(ws4.chunks_exact(4)) {
-        *b = ([rel(js[0]), rel(js[1]), rel(js[2]), rel(js[3])], Vec4::from_slice(ws));
+        *b = ([off(js[0]), off(js[1]), off(js[2]), off(js[3])], Vec4::from_slice(ws));
     }
     if !js_rest.is_empty() {
-        let (mut j, mut w) = ([local; 4], [0.0f32; 4]);
+        let (mut j, mut w) = ([local * SIZE; 4], [0.0f32; 4]);
         for (l, (&jl, &wl)) in js_rest.iter().zip(&weight[js4.len()..]).enumerate() {
-            (j[l], w[l]) = (rel(jl), wl);
+            (j[l], w[l]) = (off(jl), wl);
         }
         blocks[blocks.len() - 1] = (j, Vec4::from_array(w));
     }
-    // SAFETY (all three): every j in `blocks` is < acc.len() <= node.len() (checked above).
-    let node_at = |j: usize| unsafe { *node.get_unchecked(j) };
+    let node_bytes = node.as_ptr().cast::<u8>();
+    let acc_bytes = acc.as_mut_ptr().cast::<u8>();
+    // SAFETY (both): every offset in `blocks` is that of a pixel in `acc` (the caller's
+    // contract), hence also in `node`; SIZE-aligned offsets keep the alignment.
+    let node_at = |o: usize| unsafe { *node_bytes.add(o).cast::<Node>() };
+    let acc_at = |o: usize| unsafe { &mut *acc_bytes.add(o).cast::<Acc>() };
     // h_ij = √(‖n̂_i − n̂_j‖² + ε_n): Σ w h, ∂/∂n̂_i, and ∂h_ij/∂n̂_j = −(n̂_i − n̂_j)/h_ij to j.
     let eps_n = Vec4::splat(EPS_NORMAL);
     let mut smooth = Vec4::ZERO;
@@ -333,7 +364,7 @@ fn pixel_edges(
         let af = f * alpha;
         let to_j = lanes::untranspose(ex * af, ey * af, ez * af);
         for l in 0..4 {
-            unsafe { acc.get_unchecked_mut(j[l]) }.nhat -= to_j[l];
+            acc_at(j[l]).nhat -= to_j[l];
         }
     }
     // e_ij = w_ij n̂_i·(P_i − P_j): Σ e², Σ e w, and Σ e w (P_i − P_j); e w kept for the scatter.
@@ -361,12 +392,12 @@ fn pixel_edges(
         let c = ew * inv_g;
         let to_j = lanes::untranspose(nx * c, ny * c, nz * c);
         for l in 0..4 {
-            unsafe { acc.get_unchecked_mut(j[l]) }.point -= to_j[l];
+            acc_at(j[l]).point -= to_j[l];
         }
     }
     let grad_n_plane = Vec3A::new(gp[0].element_sum(), gp[1].element_sum(), gp[2].element_sum());
     let grad_n_smooth = Vec3A::new(gs[0].element_sum(), gs[1].element_sum(), gs[2].element_sum());
-    let own = &mut acc[local];
+    let own = acc_at(local * SIZE);
     own.point += ni * (sum_we.element_sum() * inv_g);
     own.nhat += grad_n_plane * inv_g + grad_n_smooth * alpha;
     g + alpha * smooth.element_sum()
