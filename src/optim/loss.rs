@@ -610,6 +610,22 @@ mod tests {
         (level.clone(), graph.clone(), params)
     }
 
+    /// The edge pass reads a neighbour's values without a bounds check, on the strength of one
+    /// check per band: a graph with a neighbour beyond its stated row reach must be refused
+    /// there (a panic, not a read outside the band).
+    #[test]
+    #[should_panic(expected = "outside the band's rows")]
+    fn a_neighbour_beyond_the_graphs_reach_is_refused() {
+        let (level, mut graph, params) = small_problem();
+        let n = level.len();
+        // Pixel 0 (top row) pointing at the last pixel (bottom row), far beyond the reach.
+        graph.nbr[0] = (n - 1) as u32;
+        let depth = level.depth_bar.clone();
+        let normal = level.normal_bar.clone();
+        let mut grad = Gradient::zeros(n);
+        loss_and_gradient(&level, &graph, &depth, &normal, &[1.0; 6], &params, &mut grad);
+    }
+
     /// The fused pass (evaluation + each pixel's step) hands every pixel exactly the gradient
     /// that the plain evaluation writes, returns the same loss and ∂L/∂λ, and leaves n̂ and P of
     /// the stepped variables for the next evaluation.
