@@ -97,9 +97,15 @@ impl Graph {
         let inv_2q = 1.0 / (2.0 * sigma_texture * sigma_texture);
         let inv_2s = 1.0 / (2.0 * sigma_spatial * sigma_spatial);
         // The spatial term per window offset, and the guide's points P = D·S, computed once.
-        let side = 2 * r as usize + 1;
-        let spatial: Vec<f32> =
-            (-r..=r).flat_map(|dy| (-r..=r).map(move |dx| (dx * dx + dy * dy) as f32 * inv_2s)).collect();
+        // Offsets centre out (nearest first): the strongest candidates tend to come first, so the
+        // running selection below replaces few of them (the set it keeps does not depend on the
+        // order).
+        let mut offsets: Vec<(i64, i64, f32)> = (-r..=r)
+            .flat_map(|dy| (-r..=r).map(move |dx| (dy, dx)))
+            .filter(|&(dy, dx)| dx != 0 || dy != 0)
+            .map(|(dy, dx)| (dy, dx, (dx * dx + dy * dy) as f32 * inv_2s))
+            .collect();
+        offsets.sort_by_key(|&(dy, dx, _)| (dx * dx + dy * dy, dy, dx));
         let guide = geometry.map(|g| {
             let points: Vec<Vec3A> = par::map_range(n, |i| Vec3A::from(g.dirs[i] * g.depth_m[i]));
             (g, points, 2.0 * g.sigma_rel * g.sigma_rel)
@@ -113,6 +119,7 @@ impl Graph {
             // A candidate as one integer: its log-weight's order (descending) above its index, so
             // that selection compares integers, and equal weights go to the lower index.
             let mut cand: Vec<u64> = Vec::with_capacity(window * window);
+            let mut top: Vec<u64> = Vec::with_capacity(k);
             let mut exps: Vec<f32> = Vec::with_capacity(k);
             let mut chunk_reach = 0usize;
             for (local, (nbr_slots, weight_slots)) in nbrs.chunks_mut(k).zip(weights.chunks_mut(k)).enumerate() {
@@ -125,31 +132,22 @@ impl Graph {
                     (n, n.dot(points[i]), 1.0 / g.depth_m[i], 1.0 / two_sigma2, points)
                 });
                 cand.clear();
-                for (oy, dy) in (-r..=r).enumerate() {
+                for &(dy, dx, spatial) in &offsets {
                     let vv = v + dy;
                     if vv < 0 || vv >= h as i64 {
                         continue;
                     }
-                    let row_start = vv as usize * w;
-                    for (ox, dx) in (-r..=r).enumerate() {
-                        if dx == 0 && dy == 0 {
-                            continue;
-                        }
-                        let j = row_start + col(u + dx);
-                        let d2 = patch_i.distance2(&patches[j]);
-                        let mut log_w = -d2 * inv_2q - spatial[oy * side + ox];
-                        if let Some((n, np_i, inv_d, inv_two_sigma2, points)) = &plane_i {
-                            let rel = (np_i - n.dot(points[j])) * inv_d;
-                            log_w -= rel * rel * inv_two_sigma2;
-                        }
-                        cand.push(((descending_key(log_w) as u64) << 32) | j as u64);
+                    let j = vv as usize * w + col(u + dx);
+                    let d2 = patch_i.distance2(&patches[j]);
+                    let mut log_w = -d2 * inv_2q - spatial;
+                    if let Some((n, np_i, inv_d, inv_two_sigma2, points)) = &plane_i {
+                        let rel = (np_i - n.dot(points[j])) * inv_d;
+                        log_w -= rel * rel * inv_two_sigma2;
                     }
+                    cand.push(((descending_key(log_w) as u64) << 32) | j as u64);
                 }
-                let keep = k.min(cand.len());
-                if cand.len() > keep {
-                    cand.select_nth_unstable(keep - 1);
-                }
-                let best = &mut cand[..keep];
+                smallest_keys(&cand, k, &mut top);
+                let best = &mut top[..];
                 // Deterministic order (by index) whatever the selection did.
                 best.sort_unstable_by_key(|c| *c as u32);
                 let log_w = |c: u64| log_weight_of_key((c >> 32) as u32);
@@ -213,6 +211,31 @@ impl Patch {
     fn distance2(&self, other: &Patch) -> f32 {
         let (a, b, c) = (self.first - other.first, self.second - other.second, self.last - other.last);
         (a * a + b * b).element_sum() + c * c
+    }
+}
+
+/// The `keep` smallest of `cand` into `top`, in ascending order: the first `keep` sorted, then
+/// one pass that inserts a candidate only when it beats the list's last. The same set
+/// as `select_nth_unstable(keep − 1)` on `cand`, in a few hundred instructions instead of a
+/// few thousand for 80 candidates.
+fn smallest_keys(cand: &[u64], keep: usize, top: &mut Vec<u64>) {
+    let keep = keep.min(cand.len());
+    top.clear();
+    top.extend_from_slice(&cand[..keep]);
+    top.sort_unstable();
+    let Some(&last) = top.last() else { return };
+    let mut last = last;
+    let kept = &mut top[..];
+    for &c in &cand[keep..] {
+        if c < last {
+            let mut p = keep - 1;
+            while p > 0 && kept[p - 1] > c {
+                kept[p] = kept[p - 1];
+                p -= 1;
+            }
+            kept[p] = c;
+            last = kept[keep - 1];
+        }
     }
 }
 
@@ -289,6 +312,30 @@ mod tests {
         for p in 0..g.len() {
             for &e in &rev.edge[rev.offset[p] as usize..rev.offset[p + 1] as usize] {
                 assert_eq!(g.nbr[e as usize] as usize, p);
+            }
+        }
+    }
+
+    /// The running selection keeps exactly the set that a full selection keeps.
+    #[test]
+    fn smallest_keys_match_a_full_selection() {
+        let mut state = 0x9e37_79b9_7f4a_7c15u64;
+        let mut next = || {
+            state ^= state << 13;
+            state ^= state >> 7;
+            state ^= state << 17;
+            state
+        };
+        let mut top = Vec::new();
+        for len in [0usize, 1, 5, 19, 20, 21, 48, 80] {
+            for keep in [0usize, 1, 3, 20, 80] {
+                // Few distinct high halves, as candidates of equal weight have.
+                let cand: Vec<u64> = (0..len).map(|j| ((next() % 7) << 32) | j as u64).collect();
+                smallest_keys(&cand, keep, &mut top);
+                let mut want = cand.clone();
+                want.sort_unstable();
+                want.truncate(keep);
+                assert_eq!(top, want, "len {len}, keep {keep}");
             }
         }
     }
