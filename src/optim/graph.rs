@@ -106,6 +106,7 @@ impl Graph {
             .map(|(dy, dx)| (dy, dx, (dx * dx + dy * dy) as f32 * inv_2s))
             .collect();
         offsets.sort_by_key(|&(dy, dx, _)| (dx * dx + dy * dy, dy, dx));
+        let deltas: Vec<i64> = offsets.iter().map(|&(dy, dx, _)| dy * w as i64 + dx).collect();
         let guide = geometry.map(|g| {
             let points: Vec<Vec3A> = par::map_range(n, |i| Vec3A::from(g.dirs[i] * g.depth_m[i]));
             (g, points, 2.0 * g.sigma_rel * g.sigma_rel)
@@ -132,12 +133,19 @@ impl Graph {
                     (n, n.dot(points[i]), 1.0 / g.depth_m[i], 1.0 / two_sigma2, points)
                 });
                 cand.clear();
-                for &(dy, dx, spatial) in &offsets {
-                    let vv = v + dy;
-                    if vv < 0 || vv >= h as i64 {
-                        continue;
-                    }
-                    let j = vv as usize * w + col(u + dx);
+                // Away from the top and bottom rows and the wrapping columns every offset is a
+                // pixel at a fixed index distance; elsewhere rows are checked and columns wrap.
+                let interior = v >= r && v < h as i64 - r && u >= r && u < w as i64 - r;
+                for (&(dy, dx, spatial), &delta) in offsets.iter().zip(&deltas) {
+                    let j = if interior {
+                        (i as i64 + delta) as usize
+                    } else {
+                        let vv = v + dy;
+                        if vv < 0 || vv >= h as i64 {
+                            continue;
+                        }
+                        vv as usize * w + col(u + dx)
+                    };
                     let d2 = patch_i.distance2(&patches[j]);
                     let mut log_w = -d2 * inv_2q - spatial;
                     if let Some((n, np_i, inv_d, inv_two_sigma2, points)) = &plane_i {
