@@ -80,5 +80,5 @@ for name, t, inf, s in rows:
     print(f'| {name} | {t:.2f} | {t / nt:.2f} | {inf / 6 * 1000:.0f} | {inf / ni:.2f} | {s:.2f} | {s / ns:.2f} |')
 print('\nStages of the wasm paths (median s; what a path spends outside the model and the solver shows here):')
 for label, r in (('page threads', pt), ('page single', ps), ('Node', nd)):
-    print(f'- {label}: ' + ', '.join(f'{k} {v:.2f}' for k, v in r.items() if isinstance(v, (int, float)) and k not in ('threads', 'runs')))
+    print(f'- {label}: ' + ', '.join(f'{k} {v:.2f}' for k, v in r.items() if isinstance(v, (int, float)) and k not in ('threads', 'runs', 'wasm_bytes')))
 PY

@@ -223,16 +223,15 @@ impl Patch {
 }
 
 /// The `keep` smallest of `cand` into `top`, in ascending order: the first `keep` sorted, then
-/// one pass that inserts a candidate only when it beats the list's last. The same set
-/// as `select_nth_unstable(keep − 1)` on `cand`, in a few hundred instructions instead of a
-/// few thousand for 80 candidates.
+/// one pass that inserts a candidate only when it beats the list's last. The same set as
+/// `select_nth_unstable(keep − 1)` on `cand`; for 80 candidates and K = 20, about 1,400
+/// instructions a pixel instead of 2,400 (callgrind, `solver_passes` 512×256).
 fn smallest_keys(cand: &[u64], keep: usize, top: &mut Vec<u64>) {
     let keep = keep.min(cand.len());
     top.clear();
     top.extend_from_slice(&cand[..keep]);
     top.sort_unstable();
-    let Some(&last) = top.last() else { return };
-    let mut last = last;
+    let Some(mut last) = top.last().copied() else { return };
     let kept = &mut top[..];
     for &c in &cand[keep..] {
         if c < last {
