@@ -231,7 +231,7 @@ pub struct GpuLevel {
 impl<'a> GpuKernels<'a> {
     fn new(gpu: &'a GpuSolver, problem: &Problem, initial_scales: &[f32; 6], params: &'a RefineParams) -> Self {
         let n_max = problem.finest().len() as u64;
-        let k_max = problem.levels().map(|(_, g)| g.k).max().unwrap_or(1) as u64;
+        let k_max = problem.levels().map(|(_, g)| g.k()).max().unwrap_or(1) as u64;
         let groups_max = (n_max as u32).div_ceil(WORKGROUP) as u64;
         let max_iters = params.iterations.iter().copied().max().unwrap_or(0) as u64;
         let mut state_init = [0f32; state::LEN];
@@ -273,7 +273,8 @@ impl<'a> GpuKernels<'a> {
                 _pad: 0,
             })
             .collect();
-        let edges: Vec<[u32; 2]> = graph.nbr.iter().zip(&graph.weight).map(|(&j, &w)| [j, w.to_bits()]).collect();
+        let edges: Vec<[u32; 2]> =
+            graph.neighbours().iter().zip(graph.weights()).map(|(&j, &w)| [j, w.to_bits()]).collect();
         let steps: Vec<Step> = (0..=plan.iterations)
             .map(|it| {
                 let s = plan.step(params, it);
@@ -292,7 +293,7 @@ impl<'a> GpuKernels<'a> {
         let [beta1, beta2, adam_eps] = params.adam;
         let lp = LevelParams {
             n: n as u32,
-            k: graph.k as u32,
+            k: graph.k() as u32,
             width: level.grid.width() as u32,
             height: level.grid.height() as u32,
             alpha: params.alpha,

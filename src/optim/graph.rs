@@ -17,17 +17,20 @@ use super::par;
 
 /// Neighbour lists with weights; [`Graph::reverse`] gives the reverse adjacency (which edges
 /// point at a pixel) for solvers that gather.
+///
+/// Only [`Graph::build`] makes one, and the fields are read through accessors, so that
+/// [`Graph::reach`] is always the true largest row distance of an edge: the CPU edge pass
+/// relies on it to write to a band's rows without a check per edge.
 #[derive(Clone, Debug)]
 pub struct Graph {
     /// Neighbours per pixel (K).
-    pub k: usize,
+    k: usize,
     /// `nbr[i*K + s]`: the s-th neighbour of pixel i (i itself with weight 0 as padding).
-    pub nbr: Vec<u32>,
+    nbr: Vec<u32>,
     /// `weight[i*K + s]`, summing to 1 over s for each i.
-    pub weight: Vec<f32>,
-    /// The largest row distance between a pixel and a weighted neighbour (at most window/2):
-    /// how far the CPU's edge pass may write from the rows it works on.
-    pub reach: usize,
+    weight: Vec<f32>,
+    /// The largest row distance between a pixel and a neighbour (at most window/2).
+    reach: usize,
 }
 
 /// The reverse adjacency of a [`Graph`].
@@ -180,6 +183,35 @@ impl Graph {
             reach.fetch_max(chunk_reach, Ordering::Relaxed);
         });
         Self { k, nbr, weight, reach: reach.into_inner() }
+    }
+
+    /// Neighbours per pixel (K).
+    pub fn k(&self) -> usize {
+        self.k
+    }
+
+    /// All neighbour lists: `neighbours()[i*K + s]` is the s-th neighbour of pixel i (i itself,
+    /// at weight 0, pads a pixel with fewer candidates than K).
+    pub fn neighbours(&self) -> &[u32] {
+        &self.nbr
+    }
+
+    /// All weights, `weights()[i*K + s]` that of `neighbours()[i*K + s]`; they sum to 1 over s.
+    pub fn weights(&self) -> &[f32] {
+        &self.weight
+    }
+
+    /// The largest row distance between a pixel and any of its neighbours (at most window/2):
+    /// how far the CPU's edge pass may write from the rows it works on.
+    pub fn reach(&self) -> usize {
+        self.reach
+    }
+
+    /// Test support: points edge `e` at pixel `j` unchecked, breaking the reach invariant on
+    /// purpose (the edge pass must refuse such a graph rather than read outside its band).
+    #[cfg(test)]
+    pub(crate) fn point_edge_unchecked(&mut self, e: usize, j: u32) {
+        self.nbr[e] = j;
     }
 
     /// Number of pixels.

@@ -194,7 +194,7 @@ fn band_rows(height: usize, reach: usize) -> usize {
 fn edge_pass(graph: &Graph, width: usize, node: &[Node], acc: &mut [Acc], planar: &mut [f32], alpha: f32) {
     let n = node.len();
     let height = n / width.max(1);
-    let reach = graph.reach;
+    let reach = graph.reach();
     let band = band_rows(height, reach);
     let bands = height.div_ceil(band);
     for phase in 0..2 {
@@ -256,7 +256,7 @@ impl Band<'_> {
     #[inline(always)]
     fn run(self, planar: &mut [f32]) {
         let Band { first, graph, node, acc, acc_base, alpha } = self;
-        let k = graph.k;
+        let k = graph.k();
         let node = &node[acc_base..];
         let pixels = planar.len();
         assert!(acc.len() <= node.len(), "the band's accumulators outrun its nodes");
@@ -265,7 +265,7 @@ impl Band<'_> {
             "band pixels {first}..{} outside its rows",
             first + pixels
         );
-        let nbr = &graph.nbr[first * k..(first + pixels) * k];
+        let nbr = &graph.neighbours()[first * k..(first + pixels) * k];
         let (lo, hi) = neighbour_range(nbr);
         assert!(
             nbr.is_empty() || (lo as usize >= acc_base && (hi as usize) < acc_base + acc.len()),
@@ -318,12 +318,14 @@ unsafe fn pixel_edges(
 ) -> f32 {
     const _: () = assert!(std::mem::size_of::<Node>() == std::mem::size_of::<Acc>());
     const SIZE: usize = std::mem::size_of::<Node>();
-    let k = graph.k;
+    let k = graph.k();
     let local = i - acc_base;
     let Node { nhat: ni, point: pi } = node[local];
     let (nx, ny, nz) = (Vec4::splat(ni.x), Vec4::splat(ni.y), Vec4::splat(ni.z));
-    let nbr = &graph.nbr[i * k..(i + 1) * k];
-    let weight = &graph.weight[i * k..(i + 1) * k];
+    // Two slices cut with the one K: a helper returning both (re-reading K) cost 3 % more
+    // instructions in this pass (callgrind), for its range arithmetic per pixel.
+    let nbr = &graph.neighbours()[i * k..(i + 1) * k];
+    let weight = &graph.weights()[i * k..(i + 1) * k];
     // The blocks' neighbours (byte offsets from `acc_base`) and weights. No call inside the
     // loops after this one: a possible one, such as a growing Vec's, makes the compiler keep
     // every lane vector on the stack.
@@ -619,7 +621,7 @@ mod tests {
         let (level, mut graph, params) = small_problem();
         let n = level.len();
         // Pixel 0 (top row) pointing at the last pixel (bottom row), far beyond the reach.
-        graph.nbr[0] = (n - 1) as u32;
+        graph.point_edge_unchecked(0, (n - 1) as u32);
         let depth = level.depth_bar.clone();
         let normal = level.normal_bar.clone();
         let mut grad = Gradient::zeros(n);
@@ -676,7 +678,7 @@ mod tests {
     #[test]
     fn gradient_matches_finite_differences_with_a_partial_last_block() {
         let problem = small_problem_with(RefineParams { neighbours: 13, ..Default::default() });
-        assert_eq!(problem.1.k % 4, 1);
+        assert_eq!(problem.1.k() % 4, 1);
         check_gradient_against_finite_differences(problem);
     }
 
