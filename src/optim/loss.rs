@@ -260,6 +260,7 @@ impl Band<'_> {
         let node = &node[acc_base..];
         let pixels = planar.len();
         assert!(acc.len() <= node.len(), "the band's accumulators outrun its nodes");
+        assert!(acc.len() <= u32::MAX as usize / std::mem::size_of::<Acc>(), "the band's bytes exceed u32 offsets");
         assert!(
             first >= acc_base && first - acc_base + pixels <= acc.len(),
             "band pixels {first}..{} outside its rows",
@@ -272,7 +273,7 @@ impl Band<'_> {
             "a neighbour of band pixels {first}..{} outside the band's rows",
             first + pixels
         );
-        let mut blocks = vec![([0usize; 4], Vec4::ZERO); k.div_ceil(4)];
+        let mut blocks = vec![([0u32; 4], Vec4::ZERO); k.div_ceil(4)];
         for (local, planar_out) in planar.iter_mut().enumerate() {
             // SAFETY: pixel `first + local` and all its neighbours are within `acc` (checked
             // above for the whole band), and `acc` is no longer than `node`.
@@ -299,7 +300,7 @@ impl Band<'_> {
 /// point-to-plane term (reads P_j) and the scatter of ∂g_i/∂P_j (needs g_i, known only after
 /// all of i's edges). Each loop's live values fit the 16 SSE/AVX registers, where one loop over
 /// both terms spilled to the stack on every block; every sum is still taken in block order.
-/// The blocks hold each neighbour as a byte offset into `node` and `acc` (the same for both:
+/// The blocks hold each neighbour as a u32 byte offset into `node` and `acc` (the same for both:
 /// [`Node`] and [`Acc`] have one size), computed once per pixel, so that the three loops only
 /// load it.
 ///
@@ -314,7 +315,7 @@ unsafe fn pixel_edges(
     acc: &mut [Acc],
     acc_base: usize,
     alpha: f32,
-    blocks: &mut [([usize; 4], Vec4)],
+    blocks: &mut [([u32; 4], Vec4)],
 ) -> f32 {
     const _: () = assert!(std::mem::size_of::<Node>() == std::mem::size_of::<Acc>());
     const SIZE: usize = std::mem::size_of::<Node>();
@@ -329,15 +330,18 @@ unsafe fn pixel_edges(
     // The blocks' neighbours (byte offsets from `acc_base`) and weights. No call inside the
     // loops after this one: a possible one, such as a growing Vec's, makes the compiler keep
     // every lane vector on the stack.
-    let off = |j: u32| (j as usize - acc_base) * SIZE;
+    // In u32 (the band's bytes fit: checked per band), four at a time in vector registers.
+    let base = acc_base as u32;
+    let off = |j: u32| (j - base) * SIZE as u32;
     let blocks = &mut blocks[..k.div_ceil(4)];
     let (js4, js_rest) = nbr.split_at(k - k % 4);
     let ws4 = &weight[..js4.len()];
     for ((b, js), ws) in blocks.iter_mut().zip(js4.chunks_exact(4)).zip(ws4.chunks_exact(4)) {
-        *b = ([off(js[0]), off(js[1]), off(js[2]), off(js[3])], Vec4::from_slice(ws));
+        let js: &[u32; 4] = js.try_into().expect("chunks of four");
+        *b = (js.map(off), Vec4::from_slice(ws));
     }
     if !js_rest.is_empty() {
-        let (mut j, mut w) = ([local * SIZE; 4], [0.0f32; 4]);
+        let (mut j, mut w) = ([(local * SIZE) as u32; 4], [0.0f32; 4]);
         for (l, (&jl, &wl)) in js_rest.iter().zip(&weight[js4.len()..]).enumerate() {
             (j[l], w[l]) = (off(jl), wl);
         }
@@ -347,8 +351,8 @@ unsafe fn pixel_edges(
     let acc_bytes = acc.as_mut_ptr().cast::<u8>();
     // SAFETY (both): every offset in `blocks` is that of a pixel in `acc` (the caller's
     // contract), hence also in `node`; SIZE-aligned offsets keep the alignment.
-    let node_at = |o: usize| unsafe { *node_bytes.add(o).cast::<Node>() };
-    let acc_at = |o: usize| unsafe { &mut *acc_bytes.add(o).cast::<Acc>() };
+    let node_at = |o: u32| unsafe { *node_bytes.add(o as usize).cast::<Node>() };
+    let acc_at = |o: u32| unsafe { &mut *acc_bytes.add(o as usize).cast::<Acc>() };
     // h_ij = √(‖n̂_i − n̂_j‖² + ε_n): Σ w h, ∂/∂n̂_i, and ∂h_ij/∂n̂_j = −(n̂_i − n̂_j)/h_ij to j.
     let eps_n = Vec4::splat(EPS_NORMAL);
     let mut smooth = Vec4::ZERO;
@@ -399,7 +403,7 @@ unsafe fn pixel_edges(
     }
     let grad_n_plane = Vec3A::new(gp[0].element_sum(), gp[1].element_sum(), gp[2].element_sum());
     let grad_n_smooth = Vec3A::new(gs[0].element_sum(), gs[1].element_sum(), gs[2].element_sum());
-    let own = acc_at(local * SIZE);
+    let own = acc_at((local * SIZE) as u32);
     own.point += ni * (sum_we.element_sum() * inv_g);
     own.nhat += grad_n_plane * inv_g + grad_n_smooth * alpha;
     g + alpha * smooth.element_sum()
