@@ -305,8 +305,9 @@ impl Band<'_> {
 /// load it.
 ///
 /// # Safety
-/// Pixel i and every neighbour of it in `graph` lie in `acc_base .. acc_base + acc.len()`, and
-/// `acc.len() <= node.len()` ([`Band::run`] checks both once per band).
+/// Pixel i and every neighbour of it in `graph` lie in `acc_base .. acc_base + acc.len()`,
+/// `acc.len() <= node.len()`, and `acc`'s bytes can be addressed by u32 offsets ([`Band::run`]
+/// checks all three once per band).
 #[inline(always)]
 unsafe fn pixel_edges(
     i: usize,
