@@ -19,8 +19,8 @@ use super::par;
 /// point at a pixel) for solvers that gather.
 ///
 /// Only [`Graph::build`] makes one, and the fields are read through accessors, so that
-/// [`Graph::reach`] is always the true largest row distance of an edge: the CPU edge pass
-/// relies on it to write to a band's rows without a check per edge.
+/// [`Graph::reach`] is always the builder's measured one (over the weighted edges): the CPU
+/// edge pass sizes its bands by it and checks each band's neighbours against it once.
 #[derive(Clone, Debug)]
 pub struct Graph {
     /// Neighbours per pixel (K).
@@ -29,7 +29,7 @@ pub struct Graph {
     nbr: Vec<u32>,
     /// `weight[i*K + s]`, summing to 1 over s for each i.
     weight: Vec<f32>,
-    /// The largest row distance between a pixel and a neighbour (at most window/2).
+    /// The largest row distance between a pixel and a weighted neighbour (at most window/2).
     reach: usize,
 }
 
@@ -201,8 +201,8 @@ impl Graph {
         &self.weight
     }
 
-    /// The largest row distance between a pixel and any of its neighbours (at most window/2):
-    /// how far the CPU's edge pass may write from the rows it works on.
+    /// The largest row distance between a pixel and a neighbour of non-zero weight (at most
+    /// window/2): how far the CPU's edge pass may write from the rows it works on.
     pub fn reach(&self) -> usize {
         self.reach
     }
