@@ -19,17 +19,19 @@ use super::par;
 /// point at a pixel) for solvers that gather.
 ///
 /// Only [`Graph::build`] makes one, and the fields are read through accessors, so that
-/// [`Graph::reach`] is always the builder's measured one (over the weighted edges): the CPU
-/// edge pass sizes its bands by it and checks each band's neighbours against it once.
+/// [`Graph::reach`] is always the builder's measured one: the CPU edge pass sizes its bands by it
+/// and checks each band's neighbours against it once. Every stored neighbour other than the
+/// pixel itself has a non-zero weight, so the reach covers all of them.
 #[derive(Clone, Debug)]
 pub struct Graph {
     /// Neighbours per pixel (K).
     k: usize,
-    /// `nbr[i*K + s]`: the s-th neighbour of pixel i (i itself with weight 0 as padding).
+    /// `nbr[i*K + s]`: the s-th neighbour of pixel i (i itself with weight 0 as padding, also in
+    /// place of a candidate whose weight underflowed to 0).
     nbr: Vec<u32>,
     /// `weight[i*K + s]`, summing to 1 over s for each i.
     weight: Vec<f32>,
-    /// The largest row distance between a pixel and a weighted neighbour (at most window/2).
+    /// The largest row distance between a pixel and a stored neighbour (at most window/2).
     reach: usize,
 }
 
@@ -168,13 +170,13 @@ impl Graph {
                 let sum: f32 = exps.iter().sum();
                 for (s, (nb, wt)) in nbr_slots.iter_mut().zip(weight_slots.iter_mut()).enumerate() {
                     (*nb, *wt) = match (best.get(s), exps.get(s)) {
-                        (Some(&c), Some(&ev)) => {
+                        // A selected candidate whose weight underflows to 0 is no edge: it is
+                        // stored as padding (i itself), so that every stored neighbour lies
+                        // within the reach that the edge pass sizes its bands by.
+                        (Some(&c), Some(&ev)) if ev / sum > 0.0 => {
                             let j = c as u32;
-                            let wt = ev / sum;
-                            if wt > 0.0 {
-                                chunk_reach = chunk_reach.max((j as usize / w).abs_diff(v as usize));
-                            }
-                            (j, wt)
+                            chunk_reach = chunk_reach.max((j as usize / w).abs_diff(v as usize));
+                            (j, ev / sum)
                         }
                         _ => (i as u32, 0.0),
                     };
@@ -201,8 +203,9 @@ impl Graph {
         &self.weight
     }
 
-    /// The largest row distance between a pixel and a neighbour of non-zero weight (at most
-    /// window/2): how far the CPU's edge pass may write from the rows it works on.
+    /// The largest row distance between a pixel and any stored neighbour (at most window/2; the
+    /// padding is the pixel itself): how far the CPU's edge pass may write from the rows it
+    /// works on.
     pub fn reach(&self) -> usize {
         self.reach
     }
@@ -351,6 +354,27 @@ mod tests {
         for p in 0..g.len() {
             for &e in &rev.edge[rev.offset[p] as usize..rev.offset[p + 1] as usize] {
                 assert_eq!(g.nbr[e as usize] as usize, p);
+            }
+        }
+    }
+
+    /// Every stored neighbour other than the pixel itself has a weight and lies within the
+    /// reach, also where candidates' weights underflow (here every row differs sharply from the
+    /// next, so only the pixel's own row keeps any weight).
+    #[test]
+    fn stored_neighbours_are_weighted_and_within_reach() {
+        for (sigma_texture, want_reach) in [(0.002f32, Some(0usize)), (0.07, None)] {
+            let img = Image::from_fn(48, 24, |u, v| v as f32 / 24.0 + 0.01 * (u % 3) as f32);
+            let g = Graph::build(&img, 9, 20, sigma_texture, 3.0, None);
+            if let Some(r) = want_reach {
+                assert_eq!(g.reach(), r);
+            }
+            for (e, (&j, &wt)) in g.neighbours().iter().zip(g.weights()).enumerate() {
+                let i = e / g.k();
+                if j as usize != i {
+                    assert!(wt > 0.0, "edge {e}: stored at weight 0");
+                    assert!((j as usize / 48).abs_diff(i / 48) <= g.reach(), "edge {e} beyond the reach");
+                }
             }
         }
     }

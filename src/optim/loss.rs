@@ -633,6 +633,23 @@ mod tests {
         loss_and_gradient(&level, &graph, &depth, &normal, &[1.0; 6], &params, &mut grad);
     }
 
+    /// A candidate whose weight underflows to 0 is no edge: on an image whose weighted edges all
+    /// stay in their own row (a steep vertical gradient, a sharp texture term), the graph's reach
+    /// is 0, and the pass must run on it, not refuse the zero-weight rows above and below.
+    #[test]
+    fn zero_weight_candidates_do_not_stretch_the_bands() {
+        let (level, _, params) = small_problem();
+        let (w, h) = (level.grid.width(), level.grid.height());
+        let grey = crate::geometry::Image::from_fn(w, h, |_, v| v as f32 / h as f32);
+        let graph = Graph::build(&grey, 9, 20, 0.002, 3.0, None);
+        assert_eq!(graph.reach(), 0, "every weighted edge lies in its own row");
+        let n = level.len();
+        let mut grad = Gradient::zeros(n);
+        let parts =
+            loss_and_gradient(&level, &graph, &level.depth_bar, &level.normal_bar, &[1.0; 6], &params, &mut grad);
+        assert!(parts.planar.is_finite() && grad.depth.iter().all(|g| g.is_finite()));
+    }
+
     /// The fused pass (evaluation + each pixel's step) hands every pixel exactly the gradient
     /// that the plain evaluation writes, returns the same loss and ∂L/∂λ, and leaves n̂ and P of
     /// the stepped variables for the next evaluation.
