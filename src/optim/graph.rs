@@ -169,14 +169,14 @@ impl Graph {
                 exps.extend(best.iter().map(|&c| (log_w(c) - max).exp()));
                 let sum: f32 = exps.iter().sum();
                 for (s, (nb, wt)) in nbr_slots.iter_mut().zip(weight_slots.iter_mut()).enumerate() {
-                    (*nb, *wt) = match (best.get(s), exps.get(s)) {
+                    (*nb, *wt) = match (best.get(s), exps.get(s).map(|&ev| ev / sum)) {
                         // A selected candidate whose weight underflows to 0 is no edge: it is
                         // stored as padding (i itself), so that every stored neighbour lies
                         // within the reach that the edge pass sizes its bands by.
-                        (Some(&c), Some(&ev)) if ev / sum > 0.0 => {
+                        (Some(&c), Some(weight)) if weight > 0.0 => {
                             let j = c as u32;
                             chunk_reach = chunk_reach.max((j as usize / w).abs_diff(v as usize));
-                            (j, ev / sum)
+                            (j, weight)
                         }
                         _ => (i as u32, 0.0),
                     };
