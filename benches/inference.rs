@@ -2,7 +2,8 @@
 //! size the pipeline uses, and the total wall time of the pipeline at 1024×512.
 //! `benches/ort_fastdepth.py` times onnxruntime on the same model and thread count.
 //!
-//! Run: `cargo bench --bench inference` (needs `rpg360 setup` first).
+//! Run: `cargo bench --bench inference` (needs `rpg360 setup` first); one thread, or
+//! `RPG360_BENCH_THREADS=N` for tract's matrix products (and the solver) on rayon's pool of N.
 
 #[cfg(all(not(target_arch = "wasm32"), feature = "onnx"))]
 mod native {
@@ -14,7 +15,9 @@ mod native {
     use rpg360::pipeline::run_pipeline;
 
     pub fn main() {
-        rayon::ThreadPoolBuilder::new().num_threads(1).build_global().ok();
+        // Threads for the model (and the pipeline's solver): RPG360_BENCH_THREADS, default 1.
+        let threads: usize = std::env::var("RPG360_BENCH_THREADS").ok().and_then(|v| v.parse().ok()).unwrap_or(1);
+        rayon::ThreadPoolBuilder::new().num_threads(threads).build_global().ok();
         let dir = std::env::var("RPG360_MODEL_DIR")
             .unwrap_or_else(|_| format!("{}/.cache/rpg360/models", std::env::var("HOME").unwrap_or_default()));
         let bytes = std::fs::read(format!("{dir}/fastdepth.onnx")).expect("run `rpg360 setup` first");
@@ -27,7 +30,7 @@ mod native {
             height: 512,
             pixels: pano.pixels().map(|p| p.0.map(|c| c as f32 / 255.0)).collect(),
         };
-        println!("| face size | model input | load ms | ms / face (median of 5 × 6) | ms for 6 faces |");
+        println!("{threads} thread(s)\n\n| face size | model input | load ms | ms / face (median of 5 × 6) | ms for 6 faces |");
         println!("|---|---|---|---|---|");
         for face in [224usize, 256] {
             let (spec, sha) = resolve_spec(&bytes, &Manifest::bundled(), &ModelFacts::default()).unwrap();
@@ -47,13 +50,13 @@ mod native {
             let median = per_face[per_face.len() / 2];
             println!("| {face} | {:?} | {load_ms:.0} | {median:.1} | {:.0} |", model.input_size(), 6.0 * median);
         }
-        // The pipeline at 1024×512 (face 256), one thread for the model, as above.
+        // The pipeline at 1024×512 (face 256), on the same threads as above.
         let (spec, sha) = resolve_spec(&bytes, &Manifest::bundled(), &ModelFacts::default()).unwrap();
         let model = DepthModel::load(&bytes, spec, sha, 256).unwrap();
         let t = Instant::now();
         let out = run_pipeline(&rgb, &model, 256, Method::Rpg360, &RefineParams::default(), &mut |_| {}).unwrap();
         println!(
-            "\npipeline at 1024×512 (face 256, rpg360, 1 thread): total {:.1} s, of which model {:.2} s",
+            "\npipeline at 1024×512 (face 256, rpg360, {threads} thread(s)): total {:.1} s, of which model {:.2} s",
             t.elapsed().as_secs_f64(),
             out.inference_seconds
         );

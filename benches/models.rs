@@ -1,9 +1,9 @@
 //! Issue 13's measurement: each model family at full size (the architecture of the public export,
 //! random weights, from `scripts/models/make_models.py full`), ms per face at the model's native
 //! input size with tract, and the process's peak memory. Each family runs in a child process of
-//! its own so that its peak RSS is its own. One thread by default: rpg360 builds tract without
-//! tract-linalg's `multithread-mm` feature; with `--features tract-threads`,
-//! `RPG360_TRACT_THREADS=2` runs tract's matrix products on two threads.
+//! its own so that its peak RSS is its own. One thread by default
+//! (`model::set_inference_threads(1)`); `RPG360_TRACT_THREADS=2` runs tract's matrix products on
+//! a pool of two threads, `RPG360_TRACT_THREADS=0` on rayon's global pool (the native default).
 //! `benches/ort_models.py` times onnxruntime on the same files.
 //!
 //! Run: `cargo bench --bench models` with the exports in $RPG360_FULL_MODELS_DIR (default
@@ -30,15 +30,9 @@ mod native {
         })
     }
 
-    /// Threads of tract's matrix products: `RPG360_TRACT_THREADS` (1 without the `tract-threads`
-    /// feature, whatever it says).
+    /// Threads of tract's matrix products: `RPG360_TRACT_THREADS` (default 1; 0: rayon's pool).
     fn threads() -> usize {
-        let asked = std::env::var("RPG360_TRACT_THREADS").ok().and_then(|v| v.parse().ok()).unwrap_or(1);
-        if cfg!(feature = "tract-threads") {
-            asked
-        } else {
-            1
-        }
+        std::env::var("RPG360_TRACT_THREADS").ok().and_then(|v| v.parse().ok()).unwrap_or(1)
     }
 
     fn peak_rss_mib() -> f64 {
@@ -54,8 +48,7 @@ mod native {
     /// One family in this process: prints a table row.
     fn one(file: &str, id: &str, face: usize) {
         let threads = threads();
-        #[cfg(feature = "tract-threads")]
-        rpg360::model::set_inference_threads(threads);
+        rpg360::model::set_inference_threads(threads).expect("an inference thread pool");
         let bytes = std::fs::read(dir().join(file)).expect("model file");
         let spec = ModelSpec::from_entry(Manifest::bundled().by_id(id).expect("manifest entry"));
         let t = Instant::now();

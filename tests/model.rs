@@ -208,3 +208,27 @@ fn fastdepth_is_identified_and_matches_its_golden_output() {
         }
     }
 }
+
+/// Natively the model's matrix products run on rayon's pool by default; one thread, a pool of
+/// two and rayon's pool must give the same bits (tract splits products by output tiles, each
+/// computed by the same kernel), on a face large enough for tract to split its products.
+#[test]
+fn fastdepth_gives_the_same_bits_on_one_thread_and_on_pools() {
+    let bytes = fastdepth_bytes();
+    let faces = faces_from_erp_colour(&panorama("da2_a0.png"), 256).unwrap();
+    let run = |threads: usize| {
+        rpg360::model::set_inference_threads(threads).unwrap();
+        let (spec, sha) = resolve_spec(&bytes, &Manifest::bundled(), &ModelFacts::default()).unwrap();
+        let model = DepthModel::load(&bytes, spec, sha, 256).unwrap();
+        [1, 4].map(|f| model.predict_face(&faces[f]).unwrap().z_depth.pixels)
+    };
+    let single = run(1);
+    let pool = run(2);
+    let global = run(0); // the default, restored for the other tests of this binary
+    for f in 0..2 {
+        assert!(single[f].iter().all(|d| d.is_finite()));
+        let bits = |v: &[f32]| v.iter().map(|d| d.to_bits()).collect::<Vec<_>>();
+        assert_eq!(bits(&single[f]), bits(&pool[f]), "a pool of two threads changed the output");
+        assert_eq!(bits(&single[f]), bits(&global[f]), "rayon's pool changed the output");
+    }
+}

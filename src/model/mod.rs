@@ -143,13 +143,41 @@ pub struct ModelFacts {
     pub meaning: Option<OutputMeaning>,
 }
 
-/// Native builds with the `tract-threads` feature: tract runs its matrix products on a pool of
-/// `threads` threads from now on (1: single-threaded, the default build's behaviour). Affects
-/// models loaded after the call.
-#[cfg(all(feature = "tract-threads", not(target_arch = "wasm32")))]
-pub fn set_inference_threads(threads: usize) {
-    use tract_linalg::multithread::{set_default_executor, Executor};
-    set_default_executor(if threads <= 1 { Executor::SingleThread } else { Executor::multithread(threads) });
+/// Native builds: how many threads run tract's matrix products of models loaded from now on.
+/// 0 (the default): rayon's global pool, the one the solver runs on after the model (its size is
+/// `RAYON_NUM_THREADS` or the number of cores); 1: single-threaded; n: a pool of n threads of its
+/// own. Each model keeps the setting it was loaded under. Returns rayon's error when a pool of n
+/// threads cannot be started (the setting is then unchanged).
+#[cfg(all(feature = "onnx", not(target_arch = "wasm32")))]
+pub fn set_inference_threads(threads: usize) -> Result<(), rayon::ThreadPoolBuildError> {
+    use tract_linalg::multithread::Executor;
+    let executor = match threads {
+        0 => Executor::RayonGlobal,
+        1 => Executor::SingleThread,
+        n => {
+            let pool = rayon::ThreadPoolBuilder::new()
+                .thread_name(|k| format!("rpg360-inference-{k}"))
+                .num_threads(n)
+                .build()?;
+            Executor::MultiThread(std::sync::Arc::new(pool))
+        }
+    };
+    *native_threads::EXECUTOR.lock().unwrap_or_else(|e| e.into_inner()) = Some(executor);
+    Ok(())
+}
+
+#[cfg(all(feature = "onnx", not(target_arch = "wasm32")))]
+mod native_threads {
+    use std::sync::Mutex;
+    use tract_linalg::multithread::Executor;
+
+    /// [`super::set_inference_threads`]'s choice; None: rayon's global pool.
+    pub(super) static EXECUTOR: Mutex<Option<Executor>> = Mutex::new(None);
+
+    /// The executor a model loaded now runs under.
+    pub(super) fn current() -> Executor {
+        EXECUTOR.lock().unwrap_or_else(|e| e.into_inner()).clone().unwrap_or(Executor::RayonGlobal)
+    }
 }
 
 /// sha256 of bytes, lowercase hex.
@@ -287,6 +315,10 @@ pub struct DepthModel {
     plan: Plan,
     input_hw: [usize; 2],
     sha256: String,
+    /// Natively, where its matrix products run ([`set_inference_threads`] at load time). In wasm
+    /// the threaded build's JS puts every model on the worker pool (`useThreadsForInference`).
+    #[cfg(not(target_arch = "wasm32"))]
+    executor: tract_linalg::multithread::Executor,
 }
 
 #[cfg(feature = "onnx")]
@@ -400,7 +432,14 @@ impl DepthModel {
             .map_err(|e| shape_error(&name, [h, w], e))?
             .into_runnable()
             .map_err(tract_err(&name, "preparing the graph"))?;
-        Ok(Self { spec, plan, input_hw: [h, w], sha256 })
+        Ok(Self {
+            spec,
+            plan,
+            input_hw: [h, w],
+            sha256,
+            #[cfg(not(target_arch = "wasm32"))]
+            executor: native_threads::current(),
+        })
     }
 
     /// The spec in use.
@@ -426,7 +465,12 @@ impl DepthModel {
             stage: "building the input",
             detail: e.to_string(),
         })?;
-        self.plan.run(tvec!(Tensor::from(input).into())).map_err(tract_err(name, "running the model"))
+        let run = || self.plan.run(tvec!(Tensor::from(input).into()));
+        #[cfg(not(target_arch = "wasm32"))]
+        let outputs = tract_linalg::multithread::multithread_tract_scope(self.executor.clone(), run);
+        #[cfg(target_arch = "wasm32")]
+        let outputs = run();
+        outputs.map_err(tract_err(name, "running the model"))
     }
 
     /// Runs the model on an input that is already normalised (1×3×H×W at [`Self::input_size`],
