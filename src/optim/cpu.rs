@@ -229,45 +229,49 @@ impl LevelKernels for CpuKernels<'_> {
     ) -> Result<(), SolveError> {
         let params = self.params;
         let (lo, hi) = (params.min_depth_m, params.max_depth_m);
-        for it in first..=last {
-            let step = plan.step(params, it);
-            if !step.update {
-                // The last evaluation only records the loss.
-                losses.push(loss_and_gradient_loaded(
+        // The iterations on a pool thread: their parallel passes then start from a worker instead
+        // of being queued to the pool and waited for, three times per iteration (par::on_pool).
+        super::par::on_pool(|| {
+            for it in first..=last {
+                let step = plan.step(params, it);
+                if !step.update {
+                    // The last evaluation only records the loss.
+                    losses.push(loss_and_gradient_loaded(
+                        level,
+                        graph,
+                        &v.depth,
+                        &v.normal,
+                        &v.scales,
+                        params,
+                        &mut v.grad,
+                    ));
+                    break;
+                }
+                // The loss at the current variables and, in the same pass, every pixel's Adam step.
+                let adam = PixelAdam::new(&step, params.adam, [lo, hi]);
+                let parts = loss_and_step(
                     level,
                     graph,
-                    &v.depth,
-                    &v.normal,
+                    &mut v.depth,
+                    &mut v.normal,
+                    &mut v.moments,
                     &v.scales,
                     params,
                     &mut v.grad,
-                ));
-                break;
+                    |d, nrm, mv, gd, gn| adam.step(d, nrm, mv, gd, gn),
+                );
+                losses.push(parts);
+                if !parts.total.is_finite() {
+                    break; // the driver reports the divergence
+                }
+                let (c1, c2) = (step.c1, step.c2);
+                let gs: [f32; 6] = v.grad.scale.map(|g| g as f32);
+                adam_step(&mut v.scales, &gs, &mut v.adam_s, step.lr_scale, params.adam, c1, c2);
+                v.scales.iter_mut().for_each(|s| *s = s.max(MIN_SCALE));
+                let shift = (plan.gauge - log_geomean(&v.scales)).exp();
+                v.scales.iter_mut().for_each(|s| *s *= shift);
             }
-            // The loss at the current variables and, in the same pass, every pixel's Adam step.
-            let adam = PixelAdam::new(&step, params.adam, [lo, hi]);
-            let parts = loss_and_step(
-                level,
-                graph,
-                &mut v.depth,
-                &mut v.normal,
-                &mut v.moments,
-                &v.scales,
-                params,
-                &mut v.grad,
-                |d, nrm, mv, gd, gn| adam.step(d, nrm, mv, gd, gn),
-            );
-            losses.push(parts);
-            if !parts.total.is_finite() {
-                break; // the driver reports the divergence
-            }
-            let (c1, c2) = (step.c1, step.c2);
-            let gs: [f32; 6] = v.grad.scale.map(|g| g as f32);
-            adam_step(&mut v.scales, &gs, &mut v.adam_s, step.lr_scale, params.adam, c1, c2);
-            v.scales.iter_mut().for_each(|s| *s = s.max(MIN_SCALE));
-            let shift = (plan.gauge - log_geomean(&v.scales)).exp();
-            v.scales.iter_mut().for_each(|s| *s *= shift);
-        }
+        });
         Ok(())
     }
 

@@ -50,3 +50,36 @@ pub fn for_each_item<T: Send>(items: Vec<T>, f: impl Fn(T) + Sync + Send) {
         items.into_iter().for_each(f);
     }
 }
+
+/// Runs `f` on a thread of the pool (rayon's global pool natively and in the threaded wasm; the
+/// calling thread in the plain wasm build), so that the parallel calls inside `f` start from a
+/// worker. From a thread outside the pool each call is queued to the pool and its caller sent to
+/// sleep until the call is done: two thread wake-ups per call, which on a small level cost
+/// about as much as the work (the solver's coarsest level makes three calls per iteration).
+pub fn on_pool<R: Send>(f: impl FnOnce() -> R + Send) -> R {
+    #[cfg(any(not(target_arch = "wasm32"), feature = "threads"))]
+    {
+        rayon::scope(|_| f())
+    }
+    #[cfg(all(target_arch = "wasm32", not(feature = "threads")))]
+    {
+        f()
+    }
+}
+
+#[cfg(all(test, not(target_arch = "wasm32")))]
+mod tests {
+    #[test]
+    fn on_pool_runs_on_a_worker_and_returns_the_value() {
+        assert_eq!(rayon::current_thread_index(), None, "the test starts outside the pool");
+        let (inside, value) = super::on_pool(|| (rayon::current_thread_index(), 41 + 1));
+        assert!(inside.is_some(), "on_pool ran its closure outside rayon's pool");
+        assert_eq!(value, 42);
+        // Nested: already on a worker, it runs in place.
+        let nested = super::on_pool(|| {
+            let outer = rayon::current_thread_index();
+            (outer, super::on_pool(rayon::current_thread_index))
+        });
+        assert_eq!(nested.0, nested.1);
+    }
+}
