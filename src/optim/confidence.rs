@@ -9,6 +9,8 @@ use glam::Vec3;
 
 use crate::geometry::{CubeFace, Image};
 
+use super::par;
+
 /// Unit normals from an ERP radial depth map by summing the cross products of consecutive
 /// 8-neighbour offsets (columns wrap; rows do not), oriented toward the camera. Pixels whose
 /// depth (or all of whose neighbours) are invalid get −S (facing the camera head on).
@@ -186,70 +188,74 @@ pub fn plane_fit_normals(
     edge_rel: f32,
 ) -> (Vec<Vec3>, Vec<f32>) {
     let r = radius as i64;
-    let mut normals = Vec::with_capacity(depth.len());
-    let mut residual = Vec::with_capacity(depth.len());
-    for v in 0..height as i64 {
-        for u in 0..width as i64 {
-            let i = v as usize * width + u as usize;
-            let s = dirs[i];
-            if !valid[i] {
-                normals.push(-s);
-                residual.push(f32::INFINITY);
+    // One pixel's fit: its normal (toward the camera) and its residual (∞ where it has none).
+    let fit = |u: i64, v: i64| -> (Vec3, f32) {
+        let i = v as usize * width + u as usize;
+        let s = dirs[i];
+        if !valid[i] {
+            return (-s, f32::INFINITY);
+        }
+        let d = depth[i];
+        // Centred on P_i (f64: tiny windows of nearly coplanar points).
+        let p0 = (s * d).as_dvec3();
+        let mut sum = glam::DVec3::ZERO;
+        let mut outer = [0.0f64; 6];
+        let mut n = 0.0f64;
+        for dv in -r..=r {
+            let vv = v + dv;
+            if vv < 0 || vv >= height as i64 {
                 continue;
             }
-            let d = depth[i];
-            // Centred on P_i (f64: tiny windows of nearly coplanar points).
-            let p0 = (s * d).as_dvec3();
-            let mut sum = glam::DVec3::ZERO;
-            let mut outer = [0.0f64; 6];
-            let mut n = 0.0f64;
-            for dv in -r..=r {
-                let vv = v + dv;
-                if vv < 0 || vv >= height as i64 {
+            for du in -r..=r {
+                let j = vv as usize * width + (u + du).rem_euclid(width as i64) as usize;
+                if !valid[j] || (depth[j] - d).abs() > edge_rel * d {
                     continue;
                 }
-                for du in -r..=r {
-                    let j = vv as usize * width + (u + du).rem_euclid(width as i64) as usize;
-                    if !valid[j] || (depth[j] - d).abs() > edge_rel * d {
-                        continue;
-                    }
-                    let q = (dirs[j] * depth[j]).as_dvec3() - p0;
-                    sum += q;
-                    outer[0] += q.x * q.x;
-                    outer[1] += q.x * q.y;
-                    outer[2] += q.x * q.z;
-                    outer[3] += q.y * q.y;
-                    outer[4] += q.y * q.z;
-                    outer[5] += q.z * q.z;
-                    n += 1.0;
-                }
+                let q = (dirs[j] * depth[j]).as_dvec3() - p0;
+                sum += q;
+                outer[0] += q.x * q.x;
+                outer[1] += q.x * q.y;
+                outer[2] += q.x * q.z;
+                outer[3] += q.y * q.y;
+                outer[4] += q.y * q.z;
+                outer[5] += q.z * q.z;
+                n += 1.0;
             }
-            if n < 4.0 {
-                normals.push(-s);
-                residual.push(f32::INFINITY);
-                continue;
-            }
-            let c = sum / n;
-            let cov = [
-                outer[0] / n - c.x * c.x,
-                outer[1] / n - c.x * c.y,
-                outer[2] / n - c.x * c.z,
-                outer[3] / n - c.y * c.y,
-                outer[4] / n - c.y * c.z,
-                outer[5] / n - c.z * c.z,
-            ];
-            let (normal, lambda_min) = smallest_eigenvector(cov);
-            let nrm = normal.as_vec3();
-            normals.push(if nrm == Vec3::ZERO {
-                -s
-            } else if nrm.dot(s) > 0.0 {
-                -nrm
-            } else {
-                nrm
-            });
-            residual.push((lambda_min.max(0.0).sqrt() / d as f64) as f32);
         }
-    }
+        if n < 4.0 {
+            return (-s, f32::INFINITY);
+        }
+        let c = sum / n;
+        let cov = [
+            outer[0] / n - c.x * c.x,
+            outer[1] / n - c.x * c.y,
+            outer[2] / n - c.x * c.z,
+            outer[3] / n - c.y * c.y,
+            outer[4] / n - c.y * c.z,
+            outer[5] / n - c.z * c.z,
+        ];
+        let (normal, lambda_min) = smallest_eigenvector(cov);
+        let nrm = normal.as_vec3();
+        let toward_camera = if nrm == Vec3::ZERO {
+            -s
+        } else if nrm.dot(s) > 0.0 {
+            -nrm
+        } else {
+            nrm
+        };
+        (toward_camera, (lambda_min.max(0.0).sqrt() / d as f64) as f32)
+    };
+    // Pixels are independent: rows in parallel chunks (the same values on any thread count).
+    let mut normals = vec![Vec3::ZERO; depth.len()];
+    let mut residual = vec![0.0f32; depth.len()];
+    let rows_per_chunk = 8;
+    par::for_each_chunk_pair_mut(&mut normals, &mut residual, rows_per_chunk * width.max(1), 1, |chunk, ns, rs| {
+        let first = chunk * rows_per_chunk * width;
+        for (local, (n_out, r_out)) in ns.iter_mut().zip(rs.iter_mut()).enumerate() {
+            let i = first + local;
+            (*n_out, *r_out) = fit((i % width) as i64, (i / width) as i64);
+        }
+    });
     (normals, residual)
 }
 
