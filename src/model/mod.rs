@@ -162,23 +162,14 @@ pub fn set_inference_threads(threads: usize) -> Result<(), rayon::ThreadPoolBuil
             Executor::MultiThread(std::sync::Arc::new(pool))
         }
     };
-    *native_threads::EXECUTOR.lock().unwrap_or_else(|e| e.into_inner()) = Some(executor);
+    *INFERENCE_EXECUTOR.lock().unwrap_or_else(|e| e.into_inner()) = executor;
     Ok(())
 }
 
+/// [`set_inference_threads`]'s choice, which each model copies when it is loaded.
 #[cfg(all(feature = "onnx", not(target_arch = "wasm32")))]
-mod native_threads {
-    use std::sync::Mutex;
-    use tract_linalg::multithread::Executor;
-
-    /// [`super::set_inference_threads`]'s choice; None: rayon's global pool.
-    pub(super) static EXECUTOR: Mutex<Option<Executor>> = Mutex::new(None);
-
-    /// The executor a model loaded now runs under.
-    pub(super) fn current() -> Executor {
-        EXECUTOR.lock().unwrap_or_else(|e| e.into_inner()).clone().unwrap_or(Executor::RayonGlobal)
-    }
-}
+static INFERENCE_EXECUTOR: std::sync::Mutex<tract_linalg::multithread::Executor> =
+    std::sync::Mutex::new(tract_linalg::multithread::Executor::RayonGlobal);
 
 /// sha256 of bytes, lowercase hex.
 pub fn sha256_hex(bytes: &[u8]) -> String {
@@ -438,7 +429,7 @@ impl DepthModel {
             input_hw: [h, w],
             sha256,
             #[cfg(not(target_arch = "wasm32"))]
-            executor: native_threads::current(),
+            executor: INFERENCE_EXECUTOR.lock().unwrap_or_else(|e| e.into_inner()).clone(),
         })
     }
 

@@ -245,17 +245,9 @@ pub fn plane_fit_normals(
         };
         (toward_camera, (lambda_min.max(0.0).sqrt() / d as f64) as f32)
     };
-    // Pixels are independent: rows in parallel chunks (the same values on any thread count).
-    let mut normals = vec![Vec3::ZERO; depth.len()];
-    let mut residual = vec![0.0f32; depth.len()];
-    let rows_per_chunk = 8;
-    par::for_each_chunk_pair_mut(&mut normals, &mut residual, rows_per_chunk * width.max(1), 1, |chunk, ns, rs| {
-        let first = chunk * rows_per_chunk * width;
-        for (local, (n_out, r_out)) in ns.iter_mut().zip(rs.iter_mut()).enumerate() {
-            let i = first + local;
-            (*n_out, *r_out) = fit((i % width) as i64, (i / width) as i64);
-        }
-    });
+    // Pixels are independent: computed in parallel (the same values on any thread count).
+    let fits = par::map_range(depth.len(), |i| fit((i % width) as i64, (i / width) as i64));
+    let (normals, residual) = fits.into_iter().unzip();
     (normals, residual)
 }
 
