@@ -130,6 +130,9 @@ fn sign(x: f32) -> f32 {
     }
 }
 
+/// Pixels per group of the fused per-pixel step ([`loss_and_step`]); divides [`CHUNK`].
+const STEP_GROUP: usize = 8;
+
 /// Pixels per chunk of the per-pixel passes (and of the reductions' partial sums).
 const CHUNK: usize = 2048;
 
@@ -576,13 +579,32 @@ pub(crate) fn loss_and_step<M: Send>(
     par::for_each_item(work, |(chunk, (((((ds, ns), ms), nodes), accs), part))| {
         let base = chunk * CHUNK;
         let mut sums = [0.0f64; partial::LEN];
-        let pixels = ds.iter_mut().zip(ns.iter_mut()).zip(ms.iter_mut()).zip(nodes.iter_mut()).zip(accs.iter_mut());
-        for (local, ((((d, nrm), m), nd), a)) in pixels.enumerate() {
-            let q = base + local;
-            let acc = std::mem::take(a);
-            let (gd, gn) = pixel_end(level, q, *d, *nrm, nd.nhat, acc, planar[q], scale, k, &mut sums);
-            step(d, nrm, m, gd, gn);
-            *nd = Node::new(dirs[q], *d, *nrm);
+        // STEP_GROUP pixels at a time, each phase for all of them before the next: a pixel's
+        // Adam step and its new n̂ are one long chain of divisions and square roots, and the
+        // group's chains are independent, so the CPU overlaps them (one pixel at a time it
+        // could not: the loop body is too long for its window). The same arithmetic per pixel,
+        // and the reductions still in pixel order.
+        let mut q = base;
+        let groups = ds
+            .chunks_mut(STEP_GROUP)
+            .zip(ns.chunks_mut(STEP_GROUP))
+            .zip(ms.chunks_mut(STEP_GROUP))
+            .zip(nodes.chunks_mut(STEP_GROUP))
+            .zip(accs.chunks_mut(STEP_GROUP));
+        for ((((ds, ns), ms), nodes), accs) in groups {
+            let mut grads = [(0.0f32, Vec3::ZERO); STEP_GROUP];
+            for ((((g, d), nrm), nd), a) in grads.iter_mut().zip(&*ds).zip(&*ns).zip(&*nodes).zip(accs.iter_mut()) {
+                let acc = std::mem::take(a);
+                *g = pixel_end(level, q, *d, *nrm, nd.nhat, acc, planar[q], scale, k, &mut sums);
+                q += 1;
+            }
+            for (((d, nrm), m), &(gd, gn)) in ds.iter_mut().zip(ns.iter_mut()).zip(ms.iter_mut()).zip(&grads) {
+                step(d, nrm, m, gd, gn);
+            }
+            let first = q - ds.len();
+            for (t, ((nd, d), nrm)) in nodes.iter_mut().zip(&*ds).zip(&*ns).enumerate() {
+                *nd = Node::new(dirs[first + t], *d, *nrm);
+            }
         }
         *part = sums;
     });
