@@ -112,6 +112,12 @@ impl Graph {
             .collect();
         offsets.sort_by_key(|&(dy, dx, _)| (dx * dx + dy * dy, dy, dx));
         let deltas: Vec<i64> = offsets.iter().map(|&(dy, dx, _)| dy * w as i64 + dx).collect();
+        // Each offset's place in the window read row by row, and the index distance of each
+        // place: where columns do not wrap, that order is the candidates' index order.
+        let place_of: Vec<u32> =
+            offsets.iter().map(|&(dy, dx, _)| ((dy + r) * window as i64 + dx + r) as u32).collect();
+        let delta_of_place: Vec<i64> =
+            (0..(window * window) as i64).map(|p| (p / window as i64 - r) * w as i64 + p % window as i64 - r).collect();
         let guide = geometry.map(|g| {
             let points: Vec<Vec3A> = par::map_range(n, |i| Vec3A::from(g.dirs[i] * g.depth_m[i]));
             (g, points, 2.0 * g.sigma_rel * g.sigma_rel)
@@ -126,6 +132,9 @@ impl Graph {
             // that selection compares integers, and equal weights go to the lower index.
             let mut cand: Vec<u64> = Vec::with_capacity(window * window);
             let mut top: Vec<u64> = Vec::with_capacity(k);
+            let mut in_order: Vec<u64> = Vec::with_capacity(k);
+            let mut key_at: Vec<u32> = vec![0; window * window];
+            let mut chosen: Vec<u64> = vec![0; (window * window).div_ceil(64)];
             let mut exps: Vec<f32> = Vec::with_capacity(k);
             let mut chunk_reach = 0usize;
             for (local, (nbr_slots, weight_slots)) in nbrs.chunks_mut(k).zip(weights.chunks_mut(k)).enumerate() {
@@ -141,7 +150,12 @@ impl Graph {
                 // Away from the top and bottom rows and the wrapping columns every offset is a
                 // pixel at a fixed index distance; elsewhere rows are checked and columns wrap.
                 let interior = v >= r && v < h as i64 - r && u >= r && u < w as i64 - r;
-                for (&(dy, dx, spatial), &delta) in offsets.iter().zip(&deltas) {
+                // Columns that do not wrap: a candidate's place in the window orders it as its
+                // index does, so the place stands in for the index in the key (the same ties,
+                // broken the same way), and the chosen places read in window order are the
+                // neighbours in index order, without a sort.
+                let by_place = u >= r && u < w as i64 - r;
+                for ((&(dy, dx, spatial), &delta), &place) in offsets.iter().zip(&deltas).zip(&place_of) {
                     let j = if interior {
                         (i as i64 + delta) as usize
                     } else {
@@ -157,12 +171,35 @@ impl Graph {
                         let rel = (np_i - n.dot(points[j])) * inv_d;
                         log_w -= rel * rel * inv_two_sigma2;
                     }
-                    cand.push(((descending_key(log_w) as u64) << 32) | j as u64);
+                    let key = descending_key(log_w);
+                    if by_place {
+                        key_at[place as usize] = key;
+                        cand.push(((key as u64) << 32) | place as u64);
+                    } else {
+                        cand.push(((key as u64) << 32) | j as u64);
+                    }
                 }
                 smallest_keys(&cand, k, &mut top);
-                let best = &mut top[..];
                 // Deterministic order (by index) whatever the selection did.
-                best.sort_unstable_by_key(|c| *c as u32);
+                let best: &[u64] = if by_place {
+                    for &c in &top {
+                        let p = c as u32 as usize;
+                        chosen[p / 64] |= 1 << (p % 64);
+                    }
+                    in_order.clear();
+                    for (word, bits) in chosen.iter_mut().enumerate() {
+                        while *bits != 0 {
+                            let p = word * 64 + bits.trailing_zeros() as usize;
+                            *bits &= *bits - 1;
+                            let j = (i as i64 + delta_of_place[p]) as u64;
+                            in_order.push(((key_at[p] as u64) << 32) | j);
+                        }
+                    }
+                    &in_order
+                } else {
+                    top.sort_unstable_by_key(|c| *c as u32);
+                    &top
+                };
                 let log_w = |c: u64| log_weight_of_key((c >> 32) as u32);
                 let max = best.iter().map(|&c| log_w(c)).fold(f32::NEG_INFINITY, f32::max);
                 exps.clear();
@@ -374,6 +411,72 @@ mod tests {
                 if j as usize != i {
                     assert!(wt > 0.0, "edge {e}: stored at weight 0");
                     assert!((j as usize / 48).abs_diff(i / 48) <= g.reach(), "edge {e} beyond the reach");
+                }
+            }
+        }
+    }
+
+    /// The builder against a plain one: every candidate of the window, sorted by weight (ties to
+    /// the lower index), the K first, then sorted by index. The same neighbours and the same
+    /// weights bit for bit, on images narrower than the window (columns wrapping onto each
+    /// other), at the poles, and for every window size up to the largest allowed.
+    #[test]
+    fn graph_matches_a_plain_full_sort_selection() {
+        for (w, h, window, k) in [(64, 32, 9, 20), (40, 20, 3, 5), (12, 6, 9, 20), (70, 35, 31, 20), (6, 3, 5, 7)] {
+            let img =
+                Image::from_fn(w, h, |u, v| ((u * 7 + v * 13) % 5) as f32 * 0.05 + if u > w / 2 { 0.3 } else { 0.0 });
+            let (sigma_q, sigma_s) = (0.07f32, 3.0f32);
+            let g = Graph::build(&img, window, k, sigma_q, sigma_s, None);
+            let r = (window / 2) as i64;
+            let patch = |u: i64, v: i64| {
+                let mut q = [0.0; 9];
+                for (t, item) in q.iter_mut().enumerate() {
+                    let (a, b) = (t as i64 % 3 - 1, t as i64 / 3 - 1);
+                    *item = *img.at((u + a).rem_euclid(w as i64) as usize, (v + b).clamp(0, h as i64 - 1) as usize);
+                }
+                Patch::new(q)
+            };
+            let (inv_2q, inv_2s) = (1.0 / (2.0 * sigma_q * sigma_q), 1.0 / (2.0 * sigma_s * sigma_s));
+            for i in 0..w * h {
+                let (u, v) = ((i % w) as i64, (i / w) as i64);
+                let mut cand = Vec::new();
+                for dy in -r..=r {
+                    for dx in -r..=r {
+                        let vv = v + dy;
+                        if (dx == 0 && dy == 0) || vv < 0 || vv >= h as i64 {
+                            continue;
+                        }
+                        let uu = u + dx;
+                        let j = vv as usize * w
+                            + (if uu < 0 {
+                                uu + w as i64
+                            } else if uu >= w as i64 {
+                                uu - w as i64
+                            } else {
+                                uu
+                            }) as usize;
+                        let log_w =
+                            -patch(u, v).distance2(&patch(uu, vv)) * inv_2q - (dx * dx + dy * dy) as f32 * inv_2s;
+                        cand.push((descending_key(log_w), j));
+                    }
+                }
+                cand.sort_unstable();
+                cand.truncate(k);
+                cand.sort_unstable_by_key(|c| c.1);
+                let max = cand.iter().map(|c| log_weight_of_key(c.0)).fold(f32::NEG_INFINITY, f32::max);
+                let exps: Vec<f32> = cand.iter().map(|c| (log_weight_of_key(c.0) - max).exp()).collect();
+                let sum: f32 = exps.iter().sum();
+                for s in 0..k {
+                    let (want_j, want_w) = match (cand.get(s), exps.get(s).map(|e| e / sum)) {
+                        (Some(c), Some(wt)) if wt > 0.0 => (c.1 as u32, wt),
+                        _ => (i as u32, 0.0),
+                    };
+                    let e = i * k + s;
+                    assert_eq!(
+                        (g.nbr[e], g.weight[e].to_bits()),
+                        (want_j, want_w.to_bits()),
+                        "{w}×{h} window {window}: pixel {i} slot {s}"
+                    );
                 }
             }
         }
