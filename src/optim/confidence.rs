@@ -17,41 +17,37 @@ use super::par;
 pub fn normals_from_erp_depth(depth: &[f32], dirs: &[Vec3], width: usize, height: usize) -> Vec<Vec3> {
     const RING: [(i64, i64); 8] = [(1, 0), (1, -1), (0, -1), (-1, -1), (-1, 0), (-1, 1), (0, 1), (1, 1)];
     let ok = |d: f32| d.is_finite() && d > 0.0;
-    let mut out = Vec::with_capacity(width * height);
-    for v in 0..height as i64 {
-        for u in 0..width as i64 {
-            let i = v as usize * width + u as usize;
-            let s = dirs[i];
-            if !ok(depth[i]) {
-                out.push(-s);
-                continue;
-            }
-            let p = s * depth[i];
-            let offset = |(du, dv): (i64, i64)| -> Option<Vec3> {
-                let vv = v + dv;
-                if vv < 0 || vv >= height as i64 {
-                    return None;
-                }
-                let j = vv as usize * width + (u + du).rem_euclid(width as i64) as usize;
-                ok(depth[j]).then(|| dirs[j] * depth[j] - p)
-            };
-            let mut n = Vec3::ZERO;
-            for k in 0..8 {
-                if let (Some(a), Some(b)) = (offset(RING[k]), offset(RING[(k + 1) % 8])) {
-                    n += a.cross(b);
-                }
-            }
-            let n = n.normalize_or_zero();
-            out.push(if n == Vec3::ZERO {
-                -s
-            } else if n.dot(s) > 0.0 {
-                -n
-            } else {
-                n
-            });
+    // Each pixel on its own: in parallel.
+    par::map_range(width * height, |i| {
+        let (u, v) = ((i % width) as i64, (i / width) as i64);
+        let s = dirs[i];
+        if !ok(depth[i]) {
+            return -s;
         }
-    }
-    out
+        let p = s * depth[i];
+        let offset = |(du, dv): (i64, i64)| -> Option<Vec3> {
+            let vv = v + dv;
+            if vv < 0 || vv >= height as i64 {
+                return None;
+            }
+            let j = vv as usize * width + (u + du).rem_euclid(width as i64) as usize;
+            ok(depth[j]).then(|| dirs[j] * depth[j] - p)
+        };
+        let mut n = Vec3::ZERO;
+        for k in 0..8 {
+            if let (Some(a), Some(b)) = (offset(RING[k]), offset(RING[(k + 1) % 8])) {
+                n += a.cross(b);
+            }
+        }
+        let n = n.normalize_or_zero();
+        if n == Vec3::ZERO {
+            -s
+        } else if n.dot(s) > 0.0 {
+            -n
+        } else {
+            n
+        }
+    })
 }
 
 /// Unit normals in the face camera frame (x right, y down, z forward) from face z-depth, by
@@ -98,29 +94,25 @@ pub fn blur5(values: &[f32], width: usize, height: usize) -> Vec<f32> {
     let taps: Vec<f32> = (-2i32..=2).map(|t| (-(t * t) as f32 / (2.0 * sigma * sigma)).exp()).collect();
     let norm: f32 = taps.iter().sum();
     let taps: Vec<f32> = taps.iter().map(|t| t / norm).collect();
-    let mut tmp = vec![0.0; values.len()];
-    for v in 0..height {
-        for u in 0..width {
-            let mut acc = 0.0;
-            for (t, w) in taps.iter().enumerate() {
-                let uu = (u as i64 + t as i64 - 2).rem_euclid(width as i64) as usize;
-                acc += w * values[v * width + uu];
-            }
-            tmp[v * width + u] = acc;
+    // Rows, then columns; each output pixel on its own (in parallel).
+    let tmp = par::map_range(values.len(), |i| {
+        let (u, v) = (i % width, i / width);
+        let mut acc = 0.0;
+        for (t, w) in taps.iter().enumerate() {
+            let uu = (u as i64 + t as i64 - 2).rem_euclid(width as i64) as usize;
+            acc += w * values[v * width + uu];
         }
-    }
-    let mut out = vec![0.0; values.len()];
-    for v in 0..height {
-        for u in 0..width {
-            let mut acc = 0.0;
-            for (t, w) in taps.iter().enumerate() {
-                let vv = (v as i64 + t as i64 - 2).clamp(0, height as i64 - 1) as usize;
-                acc += w * tmp[vv * width + u];
-            }
-            out[v * width + u] = acc;
+        acc
+    });
+    par::map_range(values.len(), |i| {
+        let (u, v) = (i % width, i / width);
+        let mut acc = 0.0;
+        for (t, w) in taps.iter().enumerate() {
+            let vv = (v as i64 + t as i64 - 2).clamp(0, height as i64 - 1) as usize;
+            acc += w * tmp[vv * width + u];
         }
-    }
-    out
+        acc
+    })
 }
 
 /// The confidence m per pixel (see the module docs).

@@ -46,45 +46,44 @@ pub fn upsample(
     let (wf, hf) = (fine.grid.width(), fine.grid.height());
     let inv_2s2 = 1.0 / (2.0 * UPSAMPLE_SIGMA_LOG * UPSAMPLE_SIGMA_LOG);
     let correction = fine.depth_only();
-    let mut depth = Vec::with_capacity(fine.len());
-    let mut normals = Vec::with_capacity(fine.len());
-    for v in 0..hf {
-        for u in 0..wf {
-            let i = v * wf + u;
-            let guide = scales[fine.face[i] as usize] * fine.depth_bar[i];
-            let xc = (u as f32 + 0.5) * wc as f32 / wf as f32 - 0.5;
-            let yc = ((v as f32 + 0.5) * hc as f32 / hf as f32 - 0.5).clamp(0.0, (hc - 1) as f32);
-            let (x0, y0) = (xc.floor(), yc.floor());
-            let (fx, fy) = (xc - x0, yc - y0);
-            let mut wsum = 0.0;
-            let mut dsum = 0.0;
-            let mut nsum = Vec3::ZERO;
-            let mut log_correction = 0.0;
-            for (dx, dy, b) in
-                [(0, 0, (1.0 - fx) * (1.0 - fy)), (1, 0, fx * (1.0 - fy)), (0, 1, (1.0 - fx) * fy), (1, 1, fx * fy)]
-            {
-                let cu = (x0 as i64 + dx).rem_euclid(wc as i64) as usize;
-                let cv = (y0 as usize + dy).min(hc - 1);
-                let k = cv * wc + cu;
-                let ld = (depth_c[k] / guide).ln();
-                let w = b * (-ld * ld * inv_2s2).exp();
-                wsum += w;
-                dsum += w * depth_c[k];
-                nsum += w * normal_c[k];
-                if correction {
-                    log_correction += w * (depth_c[k] / (scales[coarse.face[k] as usize] * coarse.depth_bar[k])).ln();
-                }
-            }
-            if wsum > 1e-4 {
-                depth.push(if correction { guide * (log_correction / wsum).exp() } else { dsum / wsum });
-                normals.push(nsum.normalize_or(fine.normal_bar[i]));
-            } else {
-                depth.push(guide);
-                normals.push(fine.normal_bar[i]);
+    // Each fine pixel on its own: in parallel (the same arithmetic per pixel).
+    super::par::map_range(wf * hf, |i| {
+        let (u, v) = (i % wf, i / wf);
+        let guide = scales[fine.face[i] as usize] * fine.depth_bar[i];
+        let xc = (u as f32 + 0.5) * wc as f32 / wf as f32 - 0.5;
+        let yc = ((v as f32 + 0.5) * hc as f32 / hf as f32 - 0.5).clamp(0.0, (hc - 1) as f32);
+        let (x0, y0) = (xc.floor(), yc.floor());
+        let (fx, fy) = (xc - x0, yc - y0);
+        let mut wsum = 0.0;
+        let mut dsum = 0.0;
+        let mut nsum = Vec3::ZERO;
+        let mut log_correction = 0.0;
+        for (dx, dy, b) in
+            [(0, 0, (1.0 - fx) * (1.0 - fy)), (1, 0, fx * (1.0 - fy)), (0, 1, (1.0 - fx) * fy), (1, 1, fx * fy)]
+        {
+            let cu = (x0 as i64 + dx).rem_euclid(wc as i64) as usize;
+            let cv = (y0 as usize + dy).min(hc - 1);
+            let k = cv * wc + cu;
+            let ld = (depth_c[k] / guide).ln();
+            let w = b * (-ld * ld * inv_2s2).exp();
+            wsum += w;
+            dsum += w * depth_c[k];
+            nsum += w * normal_c[k];
+            if correction {
+                log_correction += w * (depth_c[k] / (scales[coarse.face[k] as usize] * coarse.depth_bar[k])).ln();
             }
         }
-    }
-    (depth, normals)
+        if wsum > 1e-4 {
+            (
+                if correction { guide * (log_correction / wsum).exp() } else { dsum / wsum },
+                nsum.normalize_or(fine.normal_bar[i]),
+            )
+        } else {
+            (guide, fine.normal_bar[i])
+        }
+    })
+    .into_iter()
+    .unzip()
 }
 
 struct Adam {
