@@ -90,15 +90,13 @@ impl Graph {
             }) as usize
         };
         let row = |v: i64| v.clamp(0, h as i64 - 1) as usize;
-        let patches: Vec<Patch> = par::map_range(n, |i| {
-            let (u, v) = ((i % w) as i64, (i / w) as i64);
-            let mut q = [0.0; 9];
-            for (t, item) in q.iter_mut().enumerate() {
-                let (a, b) = (t as i64 % 3 - 1, t as i64 / 3 - 1);
-                *item = *grey.at(col(u + a), row(v + b));
-            }
-            Patch::new(q)
+        // The 3×3 patches as nine planes (value t of every pixel's patch), so that four
+        // neighbouring candidates' values load as one lane vector.
+        let planes: [Vec<f32>; 9] = std::array::from_fn(|t| {
+            let (a, b) = (t as i64 % 3 - 1, t as i64 / 3 - 1);
+            par::map_range(n, |i| *grey.at(col((i % w) as i64 + a), row((i / w) as i64 + b)))
         });
+        let patch_at = |i: usize| Patch::new(std::array::from_fn(|t| planes[t][i]));
         let inv_2q = 1.0 / (2.0 * sigma_texture * sigma_texture);
         let inv_2s = 1.0 / (2.0 * sigma_spatial * sigma_spatial);
         // The spatial term per window offset, and the guide's points P = D·S, computed once.
@@ -111,7 +109,6 @@ impl Graph {
             .map(|(dy, dx)| (dy, dx, (dx * dx + dy * dy) as f32 * inv_2s))
             .collect();
         offsets.sort_by_key(|&(dy, dx, _)| (dx * dx + dy * dy, dy, dx));
-        let deltas: Vec<i64> = offsets.iter().map(|&(dy, dx, _)| dy * w as i64 + dx).collect();
         // Each offset's place in the window read row by row, and the index distance of each
         // place: where columns do not wrap, that order is the candidates' index order.
         let place_of: Vec<u32> =
@@ -119,9 +116,15 @@ impl Graph {
         let delta_of_place: Vec<i64> =
             (0..(window * window) as i64).map(|p| (p / window as i64 - r) * w as i64 + p % window as i64 - r).collect();
         let guide = geometry.map(|g| {
-            let points: Vec<Vec3A> = par::map_range(n, |i| Vec3A::from(g.dirs[i] * g.depth_m[i]));
+            let points: [Vec<f32>; 3] = std::array::from_fn(|c| par::map_range(n, |i| (g.dirs[i] * g.depth_m[i])[c]));
             (g, points, 2.0 * g.sigma_rel * g.sigma_rel)
         });
+        let spatial_of_place: Vec<f32> = (0..(window * window) as i64)
+            .map(|p| {
+                let (dy, dx) = (p / window as i64 - r, p % window as i64 - r);
+                (dx * dx + dy * dy) as f32 * inv_2s
+            })
+            .collect();
         let mut nbr = vec![0u32; n * k];
         let mut weight = vec![0f32; n * k];
         let reach = AtomicUsize::new(0);
@@ -140,43 +143,93 @@ impl Graph {
             for (local, (nbr_slots, weight_slots)) in nbrs.chunks_mut(k).zip(weights.chunks_mut(k)).enumerate() {
                 let i = chunk_id * rows_per_chunk * w + local;
                 let (u, v) = ((i % w) as i64, (i / w) as i64);
-                let patch_i = &patches[i];
+                let patch_i = patch_at(i);
                 // The guide's n̄_i·(P_i − P_j)/D_i as (n̄_i·P_i − n̄_i·P_j)·(1/D_i).
+                let point_at = |points: &[Vec<f32>; 3], j: usize| Vec3A::new(points[0][j], points[1][j], points[2][j]);
                 let plane_i = guide.as_ref().map(|(g, points, two_sigma2)| {
                     let n = Vec3A::from(g.normals[i]);
-                    (n, n.dot(points[i]), 1.0 / g.depth_m[i], 1.0 / two_sigma2, points)
+                    (n, n.dot(point_at(points, i)), 1.0 / g.depth_m[i], 1.0 / two_sigma2, points)
                 });
                 cand.clear();
-                // Away from the top and bottom rows and the wrapping columns every offset is a
-                // pixel at a fixed index distance; elsewhere rows are checked and columns wrap.
+                // Away from the top and bottom rows and the wrapping columns each window row lies
+                // contiguous in memory (four candidates load as lanes); elsewhere rows are
+                // checked and columns wrap, one candidate at a time.
                 let interior = v >= r && v < h as i64 - r && u >= r && u < w as i64 - r;
                 // Columns that do not wrap: a candidate's place in the window orders it as its
                 // index does, so the place stands in for the index in the key (the same ties,
                 // broken the same way), and the chosen places read in window order are the
                 // neighbours in index order, without a sort.
                 let by_place = u >= r && u < w as i64 - r;
-                for ((&(dy, dx, spatial), &delta), &place) in offsets.iter().zip(&deltas).zip(&place_of) {
-                    let j = if interior {
-                        (i as i64 + delta) as usize
-                    } else {
+                // One candidate's key (the same arithmetic as the lanes below).
+                let key_of = |j: usize, spatial: f32| {
+                    let d2 = patch_i.distance2(&patch_at(j));
+                    let mut log_w = -d2 * inv_2q - spatial;
+                    if let Some((n, np_i, inv_d, inv_two_sigma2, points)) = &plane_i {
+                        let rel = (np_i - n.dot(point_at(points, j))) * inv_d;
+                        log_w -= rel * rel * inv_two_sigma2;
+                    }
+                    descending_key(log_w)
+                };
+                if interior {
+                    // Every window row from its first pixel, four columns at a time as lanes
+                    // (each lane the scalar arithmetic of `key_of`, in its order: the squared
+                    // distance as Patch::distance2 sums it), the last columns one by one; the
+                    // keys by place, then listed centre out for the selection.
+                    let q: [Vec4; 9] = std::array::from_fn(|t| Vec4::splat(planes[t][i]));
+                    let guide_lanes = plane_i.as_ref().map(|(nv, np_i, inv_d, inv_two_sigma2, points)| {
+                        let splat = Vec4::splat;
+                        (
+                            [splat(nv.x), splat(nv.y), splat(nv.z)],
+                            splat(*np_i),
+                            splat(*inv_d),
+                            splat(*inv_two_sigma2),
+                            points,
+                        )
+                    });
+                    let (inv_2q4, side) = (Vec4::splat(inv_2q), window);
+                    for dy in 0..side {
+                        let row_start = i + dy * w - r as usize * (w + 1);
+                        let mut dx = 0;
+                        while dx + 4 <= side {
+                            let (j, place) = (row_start + dx, dy * side + dx);
+                            let at = |plane: &[f32]| Vec4::from_slice(&plane[j..j + 4]);
+                            let s: [Vec4; 4] = std::array::from_fn(|t| {
+                                let (a, b) = (q[t] - at(&planes[t]), q[4 + t] - at(&planes[4 + t]));
+                                a * a + b * b
+                            });
+                            let c = q[8] - at(&planes[8]);
+                            let d2 = ((s[0] + s[1]) + (s[2] + s[3])) + c * c;
+                            let mut log_w = -d2 * inv_2q4 - Vec4::from_slice(&spatial_of_place[place..place + 4]);
+                            if let Some(([nx, ny, nz], np_i, inv_d, inv_two_sigma2, points)) = &guide_lanes {
+                                let dot = *nx * at(&points[0]) + *ny * at(&points[1]) + *nz * at(&points[2]);
+                                let rel = (*np_i - dot) * *inv_d;
+                                log_w -= rel * rel * *inv_two_sigma2;
+                            }
+                            for (key, lw) in key_at[place..place + 4].iter_mut().zip(log_w.to_array()) {
+                                *key = descending_key(lw);
+                            }
+                            dx += 4;
+                        }
+                        for dx in dx..side {
+                            let place = dy * side + dx;
+                            key_at[place] = key_of(row_start + dx, spatial_of_place[place]);
+                        }
+                    }
+                    cand.extend(place_of.iter().map(|&place| ((key_at[place as usize] as u64) << 32) | place as u64));
+                } else {
+                    for (&(dy, dx, spatial), &place) in offsets.iter().zip(&place_of) {
                         let vv = v + dy;
                         if vv < 0 || vv >= h as i64 {
                             continue;
                         }
-                        vv as usize * w + col(u + dx)
-                    };
-                    let d2 = patch_i.distance2(&patches[j]);
-                    let mut log_w = -d2 * inv_2q - spatial;
-                    if let Some((n, np_i, inv_d, inv_two_sigma2, points)) = &plane_i {
-                        let rel = (np_i - n.dot(points[j])) * inv_d;
-                        log_w -= rel * rel * inv_two_sigma2;
-                    }
-                    let key = descending_key(log_w);
-                    if by_place {
-                        key_at[place as usize] = key;
-                        cand.push(((key as u64) << 32) | place as u64);
-                    } else {
-                        cand.push(((key as u64) << 32) | j as u64);
+                        let j = vv as usize * w + col(u + dx);
+                        let key = key_of(j, spatial);
+                        if by_place {
+                            key_at[place as usize] = key;
+                            cand.push(((key as u64) << 32) | place as u64);
+                        } else {
+                            cand.push(((key as u64) << 32) | j as u64);
+                        }
                     }
                 }
                 smallest_keys(&cand, k, &mut top);
@@ -422,11 +475,19 @@ mod tests {
     /// other), at the poles, and for every window size up to the largest allowed.
     #[test]
     fn graph_matches_a_plain_full_sort_selection() {
-        for (w, h, window, k) in [(64, 32, 9, 20), (40, 20, 3, 5), (12, 6, 9, 20), (70, 35, 31, 20), (6, 3, 5, 7)] {
+        let cases = [(64, 32, 9, 20), (40, 20, 3, 5), (12, 6, 9, 20), (70, 35, 31, 20), (6, 3, 5, 7)];
+        for ((w, h, window, k), guided) in cases.into_iter().flat_map(|c| [(c, false), (c, true)]) {
             let img =
                 Image::from_fn(w, h, |u, v| ((u * 7 + v * 13) % 5) as f32 * 0.05 + if u > w / 2 { 0.3 } else { 0.0 });
-            let (sigma_q, sigma_s) = (0.07f32, 3.0f32);
-            let g = Graph::build(&img, window, k, sigma_q, sigma_s, None);
+            let (sigma_q, sigma_s, sigma_rel) = (0.07f32, 3.0f32, 0.02f32);
+            // A guide whose depth steps and whose normals vary, so that its term matters.
+            let depth: Vec<f32> =
+                (0..w * h).map(|i| 2.0 + if i % w > w / 3 { 0.5 } else { 0.0 } + 0.01 * (i % 7) as f32).collect();
+            let dirs: Vec<Vec3> = (0..w * h).map(|i| Vec3::new(1.0, 0.1 * (i % 5) as f32, 0.2).normalize()).collect();
+            let normals: Vec<Vec3> =
+                (0..w * h).map(|i| Vec3::new(-1.0, 0.05 * (i % 3) as f32, 0.1).normalize()).collect();
+            let guide = guided.then_some(GeometryGuide { depth_m: &depth, normals: &normals, dirs: &dirs, sigma_rel });
+            let g = Graph::build(&img, window, k, sigma_q, sigma_s, guide);
             let r = (window / 2) as i64;
             let patch = |u: i64, v: i64| {
                 let mut q = [0.0; 9];
@@ -455,8 +516,13 @@ mod tests {
                             } else {
                                 uu
                             }) as usize;
-                        let log_w =
+                        let mut log_w =
                             -patch(u, v).distance2(&patch(uu, vv)) * inv_2q - (dx * dx + dy * dy) as f32 * inv_2s;
+                        if guided {
+                            let (n, point) = (Vec3A::from(normals[i]), |p: usize| Vec3A::from(dirs[p] * depth[p]));
+                            let rel = (n.dot(point(i)) - n.dot(point(j))) * (1.0 / depth[i]);
+                            log_w -= rel * rel * (1.0 / (2.0 * sigma_rel * sigma_rel));
+                        }
                         cand.push((descending_key(log_w), j));
                     }
                 }
@@ -475,7 +541,7 @@ mod tests {
                     assert_eq!(
                         (g.nbr[e], g.weight[e].to_bits()),
                         (want_j, want_w.to_bits()),
-                        "{w}×{h} window {window}: pixel {i} slot {s}"
+                        "{w}×{h} window {window} guided {guided}: pixel {i} slot {s}"
                     );
                 }
             }
