@@ -624,10 +624,15 @@ mod tests {
     }
 
     fn small_problem_with(params: RefineParams) -> (Level, Graph, RefineParams) {
-        let grid = ErpGrid::new(64, 32).unwrap();
+        problem_of_width(64, params)
+    }
+
+    /// A one-level problem `width` wide (faces width/4).
+    fn problem_of_width(width: usize, params: RefineParams) -> (Level, Graph, RefineParams) {
+        let grid = ErpGrid::new(width, width / 2).unwrap();
         let scene = RoomScene::random(4);
         let rgb = scene.render_erp(grid).rgb;
-        let faces = scene.render_faces(CubeFace::new(16).unwrap());
+        let faces = scene.render_faces(CubeFace::new(width / 4).unwrap());
         let preds = FacePredictions {
             z_depth_m: faces.z_depth_m,
             normals_cam: Some(faces.normals_cam),
@@ -677,7 +682,14 @@ mod tests {
     /// the stepped variables for the next evaluation.
     #[test]
     fn the_fused_step_sees_the_plain_gradient_bit_for_bit() {
-        let (level, graph, params) = small_problem();
+        // 2048 pixels (one chunk, whole groups of STEP_GROUP) and 4050 (two chunks, the second
+        // ending in a partial group).
+        for width in [64, 90] {
+            fused_step_matches_the_plain_gradient(problem_of_width(width, RefineParams::default()));
+        }
+    }
+
+    fn fused_step_matches_the_plain_gradient((level, graph, params): (Level, Graph, RefineParams)) {
         let n = level.len();
         let mut rng = SplitMix64::new(11);
         let scale = [1.02f32, 0.98, 1.0, 1.01, 0.99, 1.03];
