@@ -115,9 +115,10 @@ pub fn seam_blend(faces: &FaceSet<f32>) -> Result<SeamBlend, SolveError> {
     let t_out: Vec<f64> = t_in.iter().map(|t| -t).collect();
     let window = (size / EDGE_WINDOW_DIV).max(1);
     // Per face, edge and border position: the mismatch and the worse of the two line fits' RMS.
-    let mut measured = Vec::with_capacity(6);
-    for face in Face::ALL {
-        let edges: [Vec<(f32, f32)>; 4] = std::array::from_fn(|e| {
+    // The faces one per task (in parallel).
+    let measured: Vec<[Vec<(f32, f32)>; 4]> = super::par::map_range(6, |fi| {
+        let face = Face::ALL[fi];
+        std::array::from_fn(|e| {
             (0..size)
                 .map(|k| {
                     let side = |t: &[f64], outward: bool| {
@@ -135,9 +136,8 @@ pub fn seam_blend(faces: &FaceSet<f32>) -> Result<SeamBlend, SolveError> {
                     (outside - inside, rms_in.max(rms_out))
                 })
                 .collect()
-        });
-        measured.push(edges);
-    }
+        })
+    });
     // A line fit that does not fit (a depth edge within SIDE pixels of the seam) is left out:
     // beyond 3× the median RMS (the noise), plus a floor for exact faces.
     let mut rms: Vec<f32> = measured.iter().flatten().flatten().map(|m| m.1).filter(|r| r.is_finite()).collect();
@@ -145,8 +145,8 @@ pub fn seam_blend(faces: &FaceSet<f32>) -> Result<SeamBlend, SolveError> {
     let usable = |(m, r): (f32, f32)| m.is_finite() && m.abs() < MAX_MISMATCH && r <= rms_limit;
     let mut all_mismatch: Vec<f32> =
         measured.iter().flatten().flatten().filter(|m| usable(**m)).map(|m| m.0.abs()).collect();
-    let mut log_correction: Vec<Image<f32>> = Vec::with_capacity(6);
-    for edges in &measured {
+    let log_correction: Vec<Image<f32>> = super::par::map_range(6, |fi| {
+        let edges = &measured[fi];
         // Running median along each edge; the boundary value is half the mismatch.
         let boundary: Vec<Vec<f32>> = edges
             .iter()
@@ -168,10 +168,10 @@ pub fn seam_blend(faces: &FaceSet<f32>) -> Result<SeamBlend, SolveError> {
             })
             .collect();
         let lattice = harmonic_lattice(&boundary, size);
-        log_correction.push(Image::from_fn(size, size, |i, j| {
+        Image::from_fn(size, size, |i, j| {
             bilinear(&lattice, (i as f64 + 0.5) / f * (GRID - 1) as f64, (j as f64 + 0.5) / f * (GRID - 1) as f64)
-        }));
-    }
+        })
+    });
     let median_mismatch = if all_mismatch.is_empty() { 0.0 } else { median(&mut all_mismatch, f32::total_cmp) };
     let log_correction: FaceSet<f32> =
         log_correction.try_into().map_err(|_| SolveError::Internal("seam blend: a face set without six faces"))?;
