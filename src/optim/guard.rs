@@ -20,6 +20,7 @@
 //! split them.
 
 use super::linalg::median;
+use super::par;
 use super::prepare::Level;
 
 /// Smallest relative depth span (3×3 medians over 5×5) that counts as a depth edge.
@@ -39,43 +40,40 @@ pub fn depth_edges(
     noise_rel: f32,
 ) -> Vec<bool> {
     let at = |u: i64, v: i64| v as usize * width + u.rem_euclid(width as i64) as usize;
-    let mut window = Vec::with_capacity(9);
-    let filtered: Vec<f32> = (0..depth.len())
-        .map(|i| {
-            let (u, v) = ((i % width) as i64, (i / width) as i64);
-            window.clear();
-            for vv in (v - 1).max(0)..=(v + 1).min(height as i64 - 1) {
-                for uu in u - 1..=u + 1 {
-                    let j = at(uu, vv);
-                    if valid[j] && face[j] == face[i] {
-                        window.push(depth[j]);
-                    }
+    // Both passes per pixel, in parallel.
+    let filtered: Vec<f32> = par::map_range(depth.len(), |i| {
+        let (u, v) = ((i % width) as i64, (i / width) as i64);
+        let (mut window, mut len) = ([0f32; 9], 0);
+        for vv in (v - 1).max(0)..=(v + 1).min(height as i64 - 1) {
+            for uu in u - 1..=u + 1 {
+                let j = at(uu, vv);
+                if valid[j] && face[j] == face[i] {
+                    window[len] = depth[j];
+                    len += 1;
                 }
             }
-            if window.is_empty() {
-                depth[i]
-            } else {
-                median(&mut window, f32::total_cmp)
-            }
-        })
-        .collect();
+        }
+        if len == 0 {
+            depth[i]
+        } else {
+            median(&mut window[..len], f32::total_cmp)
+        }
+    });
     let limit = EDGE_MIN_REL.max(EDGE_NOISE_MULTIPLE * noise_rel);
-    (0..depth.len())
-        .map(|i| {
-            let (u, v) = ((i % width) as i64, (i / width) as i64);
-            let (mut lo, mut hi) = (filtered[i], filtered[i]);
-            for vv in (v - EDGE_RADIUS).max(0)..=(v + EDGE_RADIUS).min(height as i64 - 1) {
-                for uu in u - EDGE_RADIUS..=u + EDGE_RADIUS {
-                    let j = at(uu, vv);
-                    if valid[j] && face[j] == face[i] {
-                        lo = lo.min(filtered[j]);
-                        hi = hi.max(filtered[j]);
-                    }
+    par::map_range(depth.len(), |i| {
+        let (u, v) = ((i % width) as i64, (i / width) as i64);
+        let (mut lo, mut hi) = (filtered[i], filtered[i]);
+        for vv in (v - EDGE_RADIUS).max(0)..=(v + EDGE_RADIUS).min(height as i64 - 1) {
+            for uu in u - EDGE_RADIUS..=u + EDGE_RADIUS {
+                let j = at(uu, vv);
+                if valid[j] && face[j] == face[i] {
+                    lo = lo.min(filtered[j]);
+                    hi = hi.max(filtered[j]);
                 }
             }
-            lo > 0.0 && (hi - lo) / lo > limit
-        })
-        .collect()
+        }
+        lo > 0.0 && (hi - lo) / lo > limit
+    })
 }
 
 /// Applies the guard to the finest level's depth in place; a no-op for a level with model
