@@ -4,14 +4,24 @@
 
 /// Maps `0..n` to a vector, in parallel natively.
 pub fn map_range<T: Send>(n: usize, f: impl Fn(usize) -> T + Sync + Send) -> Vec<T> {
-    #[cfg(any(not(target_arch = "wasm32"), feature = "threads"))]
+    #[cfg(not(target_arch = "wasm32"))]
     {
         use rayon::prelude::*;
         (0..n).into_par_iter().map(f).collect()
     }
+    #[cfg(all(target_arch = "wasm32", feature = "threads"))]
+    {
+        use rayon::prelude::*;
+        // Many pieces, each a call of its own on a worker (see `serial` on V8's tiers).
+        (0..n).into_par_iter().with_max_len(CALL_CHUNK).map(f).collect()
+    }
     #[cfg(all(target_arch = "wasm32", not(feature = "threads")))]
     {
-        (0..n).map(f).collect()
+        let mut out = Vec::with_capacity(n);
+        for start in (0..n).step_by(CALL_CHUNK) {
+            serial::map_chunk(start..(start + CALL_CHUNK).min(n), &f, &mut out);
+        }
+        out
     }
 }
 
@@ -27,27 +37,70 @@ pub fn for_each_chunk_pair_mut<A: Send, B: Send>(
 ) {
     let c = chunk_len.max(1);
     let cb = c * b_per_a.max(1);
-    #[cfg(any(not(target_arch = "wasm32"), feature = "threads"))]
+    #[cfg(not(target_arch = "wasm32"))]
     {
         use rayon::prelude::*;
         a.par_chunks_mut(c).zip(b.par_chunks_mut(cb)).enumerate().for_each(|(k, (x, y))| f(k, x, y));
     }
+    #[cfg(all(target_arch = "wasm32", feature = "threads"))]
+    {
+        use rayon::prelude::*;
+        a.par_chunks_mut(c).zip(b.par_chunks_mut(cb)).enumerate().with_max_len(1).for_each(|(k, (x, y))| f(k, x, y));
+    }
     #[cfg(all(target_arch = "wasm32", not(feature = "threads")))]
     {
-        a.chunks_mut(c).zip(b.chunks_mut(cb)).enumerate().for_each(|(k, (x, y))| f(k, x, y));
+        a.chunks_mut(c).zip(b.chunks_mut(cb)).enumerate().for_each(|(k, (x, y))| serial::call3(&f, k, x, y));
     }
 }
 
 /// Calls `f` on every item (each one a disjoint piece of work), in parallel natively.
 pub fn for_each_item<T: Send>(items: Vec<T>, f: impl Fn(T) + Sync + Send) {
-    #[cfg(any(not(target_arch = "wasm32"), feature = "threads"))]
+    #[cfg(not(target_arch = "wasm32"))]
     {
         use rayon::prelude::*;
         items.into_par_iter().for_each(f);
     }
+    #[cfg(all(target_arch = "wasm32", feature = "threads"))]
+    {
+        use rayon::prelude::*;
+        items.into_par_iter().with_max_len(1).for_each(f);
+    }
     #[cfg(all(target_arch = "wasm32", not(feature = "threads")))]
     {
-        items.into_iter().for_each(f);
+        items.into_iter().for_each(|item| serial::call1(&f, item));
+    }
+}
+
+/// Items of [`map_range`] per call in the wasm builds (see `serial`).
+#[cfg(target_arch = "wasm32")]
+const CALL_CHUNK: usize = 2048;
+
+/// The plain wasm build's loops, each chunk of work one call of a function of its own. V8 runs a
+/// wasm function on its baseline compiler's code until the function has used up a budget, then
+/// compiles it optimised in the background, and the optimised code serves the *next* call: a
+/// call already running stays on the baseline code (there is no on-stack replacement). A pass
+/// written as one loop in one call, as the graph build of a level is, ran unoptimised to its end
+/// (Node, `--no-liftoff`: the three graphs in 1.7-2.0 s instead of 3.1 s). The functions below
+/// keep the inliner from folding a chunk's body back into the loop; wasm-opt, which inlines a
+/// function of one caller whatever its size, is told not to (scripts/build_wasm.sh,
+/// `--no-inline`). In the threaded build rayon's pieces are those calls: each parallel call
+/// above is cut into many pieces there (`with_max_len`), so that the first pieces to run are
+/// not a level's whole pass.
+#[cfg(all(target_arch = "wasm32", not(feature = "threads")))]
+mod serial {
+    #[inline(never)]
+    pub fn map_chunk<T>(range: std::ops::Range<usize>, f: &impl Fn(usize) -> T, out: &mut Vec<T>) {
+        out.extend(range.map(f));
+    }
+
+    #[inline(never)]
+    pub fn call3<X, Y, Z>(f: &impl Fn(X, Y, Z), x: X, y: Y, z: Z) {
+        f(x, y, z)
+    }
+
+    #[inline(never)]
+    pub fn call1<X>(f: &impl Fn(X), x: X) {
+        f(x)
     }
 }
 
