@@ -99,26 +99,22 @@ impl Graph {
         let patch_at = |i: usize| Patch::new(std::array::from_fn(|t| planes[t][i]));
         let inv_2q = 1.0 / (2.0 * sigma_texture * sigma_texture);
         let inv_2s = 1.0 / (2.0 * sigma_spatial * sigma_spatial);
-        // The spatial term per window offset, and the guide's points P = D·S, computed once.
-        // Offsets centre out (nearest first): the strongest candidates tend to come first, so the
-        // running selection below replaces few of them (the set it keeps does not depend on the
-        // order).
-        let mut offsets: Vec<(i64, i64, f32)> = (-r..=r)
-            .flat_map(|dy| (-r..=r).map(move |dx| (dy, dx)))
-            .filter(|&(dy, dx)| dx != 0 || dy != 0)
-            .map(|(dy, dx)| (dy, dx, (dx * dx + dy * dy) as f32 * inv_2s))
-            .collect();
-        offsets.sort_by_key(|&(dy, dx, _)| (dx * dx + dy * dy, dy, dx));
+        // The window's offsets centre out (nearest first): the strongest candidates tend to come
+        // first, so the running selection below replaces few of them (the set it keeps does not
+        // depend on the order).
+        let mut offsets: Vec<(i64, i64)> =
+            (-r..=r).flat_map(|dy| (-r..=r).map(move |dx| (dy, dx))).filter(|&(dy, dx)| dx != 0 || dy != 0).collect();
+        offsets.sort_by_key(|&(dy, dx)| (dx * dx + dy * dy, dy, dx));
         // Each offset's place in the window read row by row, and the index distance of each
         // place: where columns do not wrap, that order is the candidates' index order.
-        let place_of: Vec<u32> =
-            offsets.iter().map(|&(dy, dx, _)| ((dy + r) * window as i64 + dx + r) as u32).collect();
+        let place_of: Vec<u32> = offsets.iter().map(|&(dy, dx)| ((dy + r) * window as i64 + dx + r) as u32).collect();
         let delta_of_place: Vec<i64> =
             (0..(window * window) as i64).map(|p| (p / window as i64 - r) * w as i64 + p % window as i64 - r).collect();
         let guide = geometry.map(|g| {
             let points: [Vec<f32>; 3] = std::array::from_fn(|c| par::map_range(n, |i| (g.dirs[i] * g.depth_m[i])[c]));
             (g, points, 2.0 * g.sigma_rel * g.sigma_rel)
         });
+        // The spatial term per place.
         let spatial_of_place: Vec<f32> = (0..(window * window) as i64)
             .map(|p| {
                 let (dy, dx) = (p / window as i64 - r, p % window as i64 - r);
@@ -217,13 +213,13 @@ impl Graph {
                     }
                     cand.extend(place_of.iter().map(|&place| ((key_at[place as usize] as u64) << 32) | place as u64));
                 } else {
-                    for (&(dy, dx, spatial), &place) in offsets.iter().zip(&place_of) {
+                    for (&(dy, dx), &place) in offsets.iter().zip(&place_of) {
                         let vv = v + dy;
                         if vv < 0 || vv >= h as i64 {
                             continue;
                         }
                         let j = vv as usize * w + col(u + dx);
-                        let key = key_of(j, spatial);
+                        let key = key_of(j, spatial_of_place[place as usize]);
                         if by_place {
                             key_at[place as usize] = key;
                             cand.push(((key as u64) << 32) | place as u64);

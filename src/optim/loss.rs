@@ -584,24 +584,23 @@ pub(crate) fn loss_and_step<M: Send>(
         // group's chains are independent, so the CPU overlaps them (one pixel at a time it
         // could not: the loop body is too long for its window). The same arithmetic per pixel,
         // and the reductions still in pixel order.
-        let mut q = base;
         let groups = ds
             .chunks_mut(STEP_GROUP)
             .zip(ns.chunks_mut(STEP_GROUP))
             .zip(ms.chunks_mut(STEP_GROUP))
             .zip(nodes.chunks_mut(STEP_GROUP))
             .zip(accs.chunks_mut(STEP_GROUP));
-        for ((((ds, ns), ms), nodes), accs) in groups {
+        for (group, ((((ds, ns), ms), nodes), accs)) in groups.enumerate() {
+            let first = base + group * STEP_GROUP;
             let mut grads = [(0.0f32, Vec3::ZERO); STEP_GROUP];
-            for ((((g, d), nrm), nd), a) in grads.iter_mut().zip(&*ds).zip(&*ns).zip(&*nodes).zip(accs.iter_mut()) {
-                let acc = std::mem::take(a);
+            let pixels = grads.iter_mut().zip(&*ds).zip(&*ns).zip(&*nodes).zip(accs.iter_mut()).enumerate();
+            for (t, ((((g, d), nrm), nd), a)) in pixels {
+                let (q, acc) = (first + t, std::mem::take(a));
                 *g = pixel_end(level, q, *d, *nrm, nd.nhat, acc, planar[q], scale, k, &mut sums);
-                q += 1;
             }
             for (((d, nrm), m), &(gd, gn)) in ds.iter_mut().zip(ns.iter_mut()).zip(ms.iter_mut()).zip(&grads) {
                 step(d, nrm, m, gd, gn);
             }
-            let first = q - ds.len();
             for (t, ((nd, d), nrm)) in nodes.iter_mut().zip(&*ds).zip(&*ns).enumerate() {
                 *nd = Node::new(dirs[first + t], *d, *nrm);
             }
