@@ -26,6 +26,9 @@ use super::par;
 use super::prepare::Level;
 use super::RefineParams;
 
+#[cfg(target_arch = "x86_64")]
+mod pairs;
+
 /// ε_p inside g_i's square root (the WGSL kernels use the same constant: gpu::layout checks it).
 pub const EPS_PLANE: f32 = 1e-12;
 /// ε_n inside h_ij's square root.
@@ -97,6 +100,7 @@ impl Gradient {
 
 /// A pixel as its neighbours see it (32 bytes: one load pair per edge).
 #[derive(Clone, Copy, Debug, Default)]
+#[repr(C)]
 pub(crate) struct Node {
     nhat: Vec3A,
     point: Vec3A,
@@ -111,8 +115,10 @@ impl Node {
     }
 }
 
-/// What the edge pass accumulates per pixel.
+/// What the edge pass accumulates per pixel (`repr(C)`: the AVX pass writes both as one
+/// 32-byte vector).
 #[derive(Clone, Copy, Debug, Default)]
+#[repr(C)]
 struct Acc {
     /// ∂/∂P: ∂/∂D is its dot product with S.
     point: Vec3A,
@@ -195,6 +201,42 @@ fn band_rows(height: usize, reach: usize) -> usize {
 /// run in parallel, then all odd ones, so that no two running bands write to the same pixel.
 /// The order of the sums is fixed by the band layout, not by the thread count.
 fn edge_pass(graph: &Graph, width: usize, node: &[Node], acc: &mut [Acc], planar: &mut [f32], alpha: f32) {
+    edge_pass_on(EdgeKernel::detect(), graph, width, node, acc, planar, alpha);
+}
+
+/// Which band loop the edge pass runs: the same bits either way.
+#[derive(Clone, Copy, Debug, PartialEq)]
+enum EdgeKernel {
+    /// One pixel at a time, four edges per SSE (or SIMD128) register.
+    Lanes,
+    /// Two pixels at a time in AVX registers ([`pairs`]). Only [`EdgeKernel::detect`] may
+    /// choose it (or a test, after the same check): it needs a CPU with AVX.
+    #[cfg(target_arch = "x86_64")]
+    AvxPairs,
+}
+
+impl EdgeKernel {
+    /// The fastest loop this CPU runs.
+    fn detect() -> Self {
+        #[cfg(target_arch = "x86_64")]
+        if std::arch::is_x86_feature_detected!("avx") {
+            return EdgeKernel::AvxPairs;
+        }
+        EdgeKernel::Lanes
+    }
+}
+
+/// [`edge_pass`] with a given band loop.
+#[allow(clippy::too_many_arguments)]
+fn edge_pass_on(
+    kernel: EdgeKernel,
+    graph: &Graph,
+    width: usize,
+    node: &[Node],
+    acc: &mut [Acc],
+    planar: &mut [f32],
+    alpha: f32,
+) {
     let n = node.len();
     let height = n / width.max(1);
     let reach = graph.reach();
@@ -218,17 +260,14 @@ fn edge_pass(graph: &Graph, width: usize, node: &[Node], acc: &mut [Acc], planar
                 work.push((b * band * width, lo, own, piece));
             }
         }
-        #[cfg(target_arch = "x86_64")]
-        let avx = std::arch::is_x86_feature_detected!("avx");
         par::for_each_item(work, |(first, acc_base, own_planar, acc_piece)| {
             let band = Band { first, graph, node, acc: acc_piece, acc_base, alpha };
-            #[cfg(target_arch = "x86_64")]
-            if avx {
-                // SAFETY: the CPU has AVX (checked above).
-                unsafe { band.run_avx(own_planar) };
-                return;
+            match kernel {
+                EdgeKernel::Lanes => band.run(own_planar),
+                // SAFETY: the kernel is chosen only where the CPU has AVX.
+                #[cfg(target_arch = "x86_64")]
+                EdgeKernel::AvxPairs => unsafe { band.run_avx(own_planar) },
             }
-            band.run(own_planar);
         });
     }
 }
@@ -252,16 +291,14 @@ struct Band<'a> {
 }
 
 impl Band<'_> {
-    /// Runs the band, writing each pixel's g_i + α Σ_j w_ij h_ij to `planar`.
-    ///
-    /// Checks once, for the whole band, what [`pixel_edges`] relies on: the band's pixels and
-    /// every neighbour of theirs lie in the rows it may write (`acc`), and `node` covers them.
+    /// Checks once, for the whole band of `pixels` pixels, what [`pixel_edges`] relies on: the
+    /// band's pixels and every neighbour of theirs lie in the rows it may write (`acc`), and
+    /// `node` covers them.
     #[inline(always)]
-    fn run(self, planar: &mut [f32]) {
-        let Band { first, graph, node, acc, acc_base, alpha } = self;
-        let k = graph.k();
+    fn check(&self, pixels: usize) {
+        let Band { first, graph, node, acc, acc_base, .. } = self;
+        let (first, acc_base, k) = (*first, *acc_base, graph.k());
         let node = &node[acc_base..];
-        let pixels = planar.len();
         assert!(acc.len() <= node.len(), "the band's accumulators outrun its nodes");
         assert!(acc.len() <= u32::MAX as usize / std::mem::size_of::<Acc>(), "the band's bytes exceed u32 offsets");
         assert!(
@@ -276,7 +313,15 @@ impl Band<'_> {
             "a neighbour of band pixels {first}..{} outside the band's rows",
             first + pixels
         );
-        let mut blocks = vec![([0u32; 4], Vec4::ZERO); k.div_ceil(4)];
+    }
+
+    /// Runs the band, writing each pixel's g_i + α Σ_j w_ij h_ij to `planar`.
+    #[inline(always)]
+    fn run(self, planar: &mut [f32]) {
+        self.check(planar.len());
+        let Band { first, graph, node, acc, acc_base, alpha } = self;
+        let node = &node[acc_base..];
+        let mut blocks = vec![([0u32; 4], Vec4::ZERO); graph.k().div_ceil(4)];
         for (local, planar_out) in planar.iter_mut().enumerate() {
             // SAFETY: pixel `first + local` and all its neighbours are within `acc` (checked
             // above for the whole band), and `acc` is no longer than `node`.
@@ -284,12 +329,31 @@ impl Band<'_> {
         }
     }
 
-    /// [`Band::run`] compiled for AVX: the same SSE operations (no FMA: identical results) in
-    /// the three-operand encoding, which spares the register copies of the loop.
+    /// [`Band::run`] on AVX: two pixels at a time ([`pairs::pair_edges`], the same bits), a
+    /// last odd pixel alone (the SSE operations in the three-operand encoding).
+    ///
+    /// # Safety
+    /// The CPU has AVX.
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx")]
     unsafe fn run_avx(self, planar: &mut [f32]) {
-        self.run(planar)
+        self.check(planar.len());
+        let Band { first, graph, node, acc, acc_base, alpha } = self;
+        let node = &node[acc_base..];
+        let mut pair_blocks = pairs::PairBlock::scratch(graph.k());
+        let last_pixel = first + planar.len().saturating_sub(1);
+        let mut pairs_out = planar.chunks_exact_mut(2);
+        for (pair, out) in pairs_out.by_ref().enumerate() {
+            // SAFETY: both pixels and their neighbours are within `acc` (checked above); AVX
+            // is there (the caller's contract).
+            (out[0], out[1]) =
+                unsafe { pairs::pair_edges(first + 2 * pair, graph, node, acc, acc_base, alpha, &mut pair_blocks) };
+        }
+        if let [last] = pairs_out.into_remainder() {
+            let mut blocks = vec![([0u32; 4], Vec4::ZERO); graph.k().div_ceil(4)];
+            // SAFETY: as above.
+            *last = unsafe { pixel_edges(last_pixel, graph, node, acc, acc_base, alpha, &mut blocks) };
+        }
     }
 }
 
@@ -722,6 +786,62 @@ mod tests {
         let fresh = loss_and_gradient_loaded(&level, &graph, &d, &nr, &scale, &params, &mut reloaded);
         assert_eq!(next, fresh);
         assert_ne!(next, parts, "the step changed the variables");
+    }
+
+    /// The AVX band loop (two pixels at a time) writes the same bits as the one-pixel loop: every
+    /// accumulator and every pixel's planar term, for K a multiple of four and not (a padded last
+    /// block), over whole bands and over a band of an odd number of pixels (the last one alone).
+    #[test]
+    #[cfg(target_arch = "x86_64")]
+    fn the_avx_pair_loop_writes_the_same_bits_as_the_lane_loop() {
+        if !std::arch::is_x86_feature_detected!("avx") {
+            eprintln!("no AVX on this CPU: the pair loop is never chosen here");
+            return;
+        }
+        let bits = |a: &[Acc]| -> Vec<[u32; 6]> {
+            a.iter()
+                .map(|a| {
+                    let (p, n) = (a.point.to_array().map(f32::to_bits), a.nhat.to_array().map(f32::to_bits));
+                    [p[0], p[1], p[2], n[0], n[1], n[2]]
+                })
+                .collect()
+        };
+        for (width, k) in [(64, 20), (90, 13), (64, 6)] {
+            let (level, graph, params) = problem_of_width(width, RefineParams { neighbours: k, ..Default::default() });
+            assert_eq!(graph.k(), k);
+            let n = level.len();
+            let mut rng = SplitMix64::new(5);
+            let depth: Vec<f32> = (0..n).map(|i| level.depth_bar[i] * (1.0 + 0.05 * rng.gaussian())).collect();
+            let normal: Vec<Vec3> = (0..n)
+                .map(|i| level.normal_bar[i] + 0.2 * Vec3::new(rng.gaussian(), rng.gaussian(), rng.gaussian()))
+                .collect();
+            let mut grad = Gradient::zeros(n);
+            grad.load(&level, &depth, &normal);
+            let node = grad.node.clone();
+            let run = |kernel| {
+                let (mut acc, mut planar) = (vec![Acc::default(); n], vec![0.0f32; n]);
+                edge_pass_on(kernel, &graph, width, &node, &mut acc, &mut planar, params.alpha);
+                (bits(&acc), planar.iter().map(|x| x.to_bits()).collect::<Vec<_>>())
+            };
+            let (lanes, pairs) = (run(EdgeKernel::Lanes), run(EdgeKernel::AvxPairs));
+            assert!(lanes.0 == pairs.0, "accumulators differ (width {width}, K {k})");
+            assert!(lanes.1 == pairs.1, "planar terms differ (width {width}, K {k})");
+            assert!(lanes.0.iter().any(|a| a.iter().any(|&x| x != 0)), "the pass wrote something");
+
+            // A band of 7 pixels: three pairs, then the last pixel on its own.
+            let band = |avx: bool| {
+                let (mut acc, mut planar) = (vec![Acc::default(); n], vec![0.0f32; 7]);
+                let b = Band { first: n / 2 + 3, graph: &graph, node: &node, acc: &mut acc, acc_base: 0, alpha: 0.7 };
+                if avx {
+                    // SAFETY: AVX checked above.
+                    unsafe { b.run_avx(&mut planar) }
+                } else {
+                    b.run(&mut planar)
+                }
+                (bits(&acc), planar.iter().map(|x| x.to_bits()).collect::<Vec<_>>())
+            };
+            assert!(band(false) == band(true), "an odd band differs (width {width}, K {k})");
+        }
     }
 
     #[test]
