@@ -8,7 +8,7 @@
 
 use std::arch::x86_64::*;
 
-use glam::{Vec3A, Vec4};
+use glam::Vec4;
 
 use super::{Acc, Node, EPS_NORMAL, EPS_PLANE};
 use crate::optim::graph::Graph;
@@ -58,6 +58,22 @@ unsafe fn transpose(a: __m256, b: __m256, c: __m256, d: __m256) -> [__m256; 3] {
     ]
 }
 
+/// A 4×4 transpose in each half: lane l of the result's c-th vector is lane c of the l-th input.
+#[inline(always)]
+unsafe fn transpose4(a: __m256, b: __m256, c: __m256, d: __m256) -> [__m256; 4] {
+    let ab_lo = _mm256_unpacklo_ps(a, b); // a0 b0 a1 b1
+    let cd_lo = _mm256_unpacklo_ps(c, d); // c0 d0 c1 d1
+    let ab_hi = _mm256_unpackhi_ps(a, b); // a2 b2 a3 b3
+    let cd_hi = _mm256_unpackhi_ps(c, d); // c2 d2 c3 d3
+    let (pd, ps) = (_mm256_castps_pd, _mm256_castpd_ps);
+    [
+        ps(_mm256_unpacklo_pd(pd(ab_lo), pd(cd_lo))),
+        ps(_mm256_unpackhi_pd(pd(ab_lo), pd(cd_lo))),
+        ps(_mm256_unpacklo_pd(pd(ab_hi), pd(cd_hi))),
+        ps(_mm256_unpackhi_pd(pd(ab_hi), pd(cd_hi))),
+    ]
+}
+
 /// The in-lane version of [`crate::optim::lanes::untranspose`] (w = 0).
 #[inline(always)]
 unsafe fn untranspose(x: __m256, y: __m256, z: __m256) -> [__m256; 4] {
@@ -81,24 +97,16 @@ unsafe fn halves(v: __m256) -> (Vec4, Vec4) {
     (_mm256_castps256_ps128(v).into(), _mm256_extractf128_ps::<1>(v).into())
 }
 
-/// One pixel's neighbours and weights into its half of the blocks, as [`super::pixel_edges`]
-/// lays them out (a last partial block padded with the pixel itself at weight 0).
+/// A last partial block of one pixel, as [`super::pixel_edges`] pads it: the pixel itself at
+/// weight 0 in the lanes past its neighbours.
 #[inline(always)]
-fn offsets<'a>(
-    nbr: &'a [u32],
-    weight: &'a [f32],
-    local: usize,
-    base: u32,
-) -> impl Iterator<Item = ([u32; 4], [f32; 4])> + 'a {
-    let off = move |j: u32| (j - base) * SIZE as u32;
-    let own = (local * SIZE) as u32;
-    nbr.chunks(4).zip(weight.chunks(4)).map(move |(js, ws)| {
-        let (mut j, mut w) = ([own; 4], [0.0f32; 4]);
-        for (l, (&jl, &wl)) in js.iter().zip(ws).enumerate() {
-            (j[l], w[l]) = (off(jl), wl);
-        }
-        (j, w)
-    })
+fn padded(js: &[u32], ws: &[f32], own: u32, off: impl Fn(u32) -> u32) -> ([u32; 4], __m128) {
+    let (mut j, mut w) = ([own; 4], [0.0f32; 4]);
+    for (l, (&jl, &wl)) in js.iter().zip(ws).enumerate() {
+        (j[l], w[l]) = (off(jl), wl);
+    }
+    // SAFETY: an unaligned load of four f32 from an array of four.
+    (j, unsafe { _mm_loadu_ps(w.as_ptr()) })
 }
 
 /// Pixels i and i+1 (both in the band): [`super::pixel_edges`] of each, the same bits, in the
@@ -123,12 +131,26 @@ pub(super) unsafe fn pair_edges(
     let weight = &graph.weights()[i * k..(i + 2) * k];
     let base = acc_base as u32;
     let blocks = &mut blocks[..k.div_ceil(4)];
-    let own_a = offsets(&nbr[..k], &weight[..k], la, base);
-    let own_b = offsets(&nbr[k..], &weight[k..], lb, base);
-    for (b, ((ja, wa), (jb, wb))) in blocks.iter_mut().zip(own_a.zip(own_b)) {
-        b.lo = ja;
-        b.hi = jb;
+    let off = |j: u32| (j - base) * SIZE as u32;
+    let (own_lo, own_hi) = ((la * SIZE) as u32, (lb * SIZE) as u32);
+    // Whole blocks four lanes at a time (the compiler vectorises the offsets); a last partial
+    // block padded as pixel_edges pads it.
+    let (nbr_a, nbr_b) = nbr.split_at(k);
+    let (weight_a, weight_b) = weight.split_at(k);
+    let whole = k / 4;
+    let lanes =
+        nbr_a.chunks_exact(4).zip(nbr_b.chunks_exact(4)).zip(weight_a.chunks_exact(4).zip(weight_b.chunks_exact(4)));
+    for (b, ((ja, jb), (wa, wb))) in blocks.iter_mut().zip(lanes) {
+        let (ja, jb): (&[u32; 4], &[u32; 4]) = (ja.try_into().expect("fours"), jb.try_into().expect("fours"));
+        b.lo = ja.map(off);
+        b.hi = jb.map(off);
         b.w = _mm256_set_m128(_mm_loadu_ps(wb.as_ptr()), _mm_loadu_ps(wa.as_ptr()));
+    }
+    if k % 4 != 0 {
+        let (ja, wa) = padded(&nbr_a[4 * whole..], &weight_a[4 * whole..], own_lo, off);
+        let (jb, wb) = padded(&nbr_b[4 * whole..], &weight_b[4 * whole..], own_hi, off);
+        let b = &mut blocks[whole];
+        (b.lo, b.hi, b.w) = (ja, jb, _mm256_set_m128(wb, wa));
     }
     let node_bytes = node.as_ptr().cast::<u8>();
     let acc_bytes = acc.as_mut_ptr().cast::<u8>();
@@ -144,7 +166,6 @@ pub(super) unsafe fn pair_edges(
         let at = acc_bytes.add(o as usize).cast::<f32>();
         _mm256_storeu_ps(at, _mm256_sub_ps(_mm256_loadu_ps(at), v));
     };
-    let (own_lo, own_hi) = ((la * SIZE) as u32, (lb * SIZE) as u32);
     let ni = pair(own_lo, own_hi, NHAT);
     let (nx, ny, nz) = (_mm256_permute_ps::<0x00>(ni), _mm256_permute_ps::<0x55>(ni), _mm256_permute_ps::<0xAA>(ni));
     let splat = _mm256_set1_ps;
@@ -193,11 +214,18 @@ pub(super) unsafe fn pair_edges(
         b.w = ew;
     }
     // Per pixel, as pixel_edges: g, 1/g, then (low pixel first) the scatters and the own terms.
-    let (e2_lo, e2_hi) = halves(sum_e2);
-    let g_lo = (e2_lo.element_sum() + EPS_PLANE).sqrt();
-    let g_hi = (e2_hi.element_sum() + EPS_PLANE).sqrt();
-    let (inv_lo, inv_hi) = (1.0 / g_lo, 1.0 / g_hi);
-    let inv_g = _mm256_set_m128(_mm_set1_ps(inv_hi), _mm_set1_ps(inv_lo));
+    // The per-pixel sums of both pixels at once: four accumulators transposed (in each half)
+    // and their rows added as (0 + 1) + (2 + 3), which is `Vec4::element_sum`'s order, so each
+    // sum is the one-pixel loop's bits. `plane` holds Σ e w (P_i − P_j) in lanes 0–2 and Σ e w
+    // in lane 3, `normal` ∂/∂n̂ of the normal term and Σ w h, `e2` Σ e² in lane 0.
+    let rows = |[c0, c1, c2, c3]: [__m256; 4]| _mm256_add_ps(_mm256_add_ps(c0, c1), _mm256_add_ps(c2, c3));
+    let plane = rows(transpose4(gp[0], gp[1], gp[2], sum_we));
+    let normal = rows(transpose4(gs[0], gs[1], gs[2], smooth));
+    let e2 = _mm256_add_ps(sum_e2, _mm256_permute_ps::<0b00_11_00_01>(sum_e2));
+    let e2 = _mm256_add_ps(e2, _mm256_permute_ps::<0b00_00_00_10>(e2));
+    // g = √(Σ e² + ε_p) and 1/g in lane 0 of each half (the scalar operations, lane-wise).
+    let g = _mm256_sqrt_ps(_mm256_add_ps(e2, splat(EPS_PLANE)));
+    let inv_g = _mm256_permute_ps::<0>(_mm256_div_ps(splat(1.0), g));
     // ∂g_i/∂P_j = −(e_ij/g_i) w_ij n̂_i, with the normal term's share: [∂/∂P | ∂/∂n̂] per edge.
     // The low pixel's go to its neighbours now; the high pixel's wait (in `to_nhat`) until the
     // low pixel's own terms are in.
@@ -209,31 +237,24 @@ pub(super) unsafe fn pair_edges(
             b.to_nhat[l] = _mm256_permute2f128_ps::<0x31>(to_point[l], b.to_nhat[l]);
         }
     }
-    let own = |o: u32| &mut *acc_bytes.add(o as usize).cast::<Acc>();
-    let (we_lo, we_hi) = halves(sum_we);
-    let (gp0, gp1, gp2) = (halves(gp[0]), halves(gp[1]), halves(gp[2]));
-    let (gs0, gs1, gs2) = (halves(gs[0]), halves(gs[1]), halves(gs[2]));
-    let (ni_lo, ni_hi) = halves(ni);
-    let (ni_lo, ni_hi) = (Vec3A::from_vec4(ni_lo), Vec3A::from_vec4(ni_hi));
-    let (sm_lo, sm_hi) = halves(smooth);
-    {
-        let grad_n_plane = Vec3A::new(gp0.0.element_sum(), gp1.0.element_sum(), gp2.0.element_sum());
-        let grad_n_smooth = Vec3A::new(gs0.0.element_sum(), gs1.0.element_sum(), gs2.0.element_sum());
-        let a = own(own_lo);
-        a.point += ni_lo * (we_lo.element_sum() * inv_lo);
-        a.nhat += grad_n_plane * inv_lo + grad_n_smooth * alpha;
-    }
+    // Own terms (low | high), as pixel_edges forms them: ∂/∂P += n̂_i (Σ e w · 1/g), and
+    // ∂/∂n̂ += Σ e w (P_i − P_j) · 1/g + (the normal term's sum) · α (lane 3 zeroed).
+    let own_point = _mm256_mul_ps(ni, _mm256_mul_ps(_mm256_permute_ps::<0xFF>(plane), inv_g));
+    let own_nhat = _mm256_add_ps(_mm256_mul_ps(plane, inv_g), _mm256_mul_ps(normal, alpha_v));
+    let own_nhat = _mm256_blend_ps::<0b1000_1000>(own_nhat, _mm256_setzero_ps());
+    let acc_add = |o: u32, v: __m256| {
+        let at = acc_bytes.add(o as usize).cast::<f32>();
+        _mm256_storeu_ps(at, _mm256_add_ps(_mm256_loadu_ps(at), v));
+    };
+    acc_add(own_lo, _mm256_permute2f128_ps::<0x20>(own_point, own_nhat));
     for b in blocks.iter() {
         for l in 0..4 {
             acc_sub(b.hi[l], b.to_nhat[l]);
         }
     }
-    {
-        let grad_n_plane = Vec3A::new(gp0.1.element_sum(), gp1.1.element_sum(), gp2.1.element_sum());
-        let grad_n_smooth = Vec3A::new(gs0.1.element_sum(), gs1.1.element_sum(), gs2.1.element_sum());
-        let a = own(own_hi);
-        a.point += ni_hi * (we_hi.element_sum() * inv_hi);
-        a.nhat += grad_n_plane * inv_hi + grad_n_smooth * alpha;
-    }
-    (g_lo + alpha * sm_lo.element_sum(), g_hi + alpha * sm_hi.element_sum())
+    acc_add(own_hi, _mm256_permute2f128_ps::<0x31>(own_point, own_nhat));
+    // g + α Σ w h: Σ w h from lane 3 to lane 0.
+    let planar = _mm256_add_ps(g, _mm256_mul_ps(alpha_v, _mm256_permute_ps::<0b11>(normal)));
+    let (lo, hi) = halves(planar);
+    (lo.x, hi.x)
 }
