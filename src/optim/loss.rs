@@ -639,9 +639,45 @@ pub(crate) fn loss_and_step<M: Send>(
         .zip(partials.iter_mut())
         .enumerate()
         .collect();
-    let dirs = &level.dirs;
+    #[cfg(target_arch = "x86_64")]
+    let avx = std::arch::is_x86_feature_detected!("avx");
     par::for_each_item(work, |(chunk, (((((ds, ns), ms), nodes), accs), part))| {
-        let base = chunk * CHUNK;
+        let chunk = StepChunk { level, first: chunk * CHUNK, planar, scale, k };
+        #[cfg(target_arch = "x86_64")]
+        if avx {
+            // SAFETY: the CPU has AVX (checked above).
+            *part = unsafe { chunk.run_avx(ds, ns, ms, nodes, accs, &step) };
+            return;
+        }
+        *part = chunk.run(ds, ns, ms, nodes, accs, &step);
+    });
+    reduce(level, p, k, grad)
+}
+
+/// One chunk of the fused per-pixel step ([`loss_and_step`]): its first pixel and what every
+/// pixel reads besides its own variables.
+struct StepChunk<'a> {
+    level: &'a Level,
+    first: usize,
+    planar: &'a [f32],
+    scale: &'a [f32; 6],
+    k: EndScales,
+}
+
+impl StepChunk<'_> {
+    /// The chunk's pixels: gradient end, step, new n̂ and P; returns its partial sums.
+    #[inline(always)]
+    fn run<M>(
+        &self,
+        ds: &mut [f32],
+        ns: &mut [Vec3],
+        ms: &mut [M],
+        nodes: &mut [Node],
+        accs: &mut [Acc],
+        step: &impl Fn(&mut f32, &mut Vec3, &mut M, f32, Vec3),
+    ) -> [f64; partial::LEN] {
+        let StepChunk { level, first: base, planar, scale, k } = *self;
+        let dirs = &level.dirs;
         let mut sums = [0.0f64; partial::LEN];
         // STEP_GROUP pixels at a time, each phase for all of them before the next: a pixel's
         // Adam step and its new n̂ are one long chain of divisions and square roots, and the
@@ -669,9 +705,27 @@ pub(crate) fn loss_and_step<M: Send>(
                 *nd = Node::new(dirs[first + t], *d, *nrm);
             }
         }
-        *part = sums;
-    });
-    reduce(level, p, k, grad)
+        sums
+    }
+
+    /// [`StepChunk::run`] compiled for AVX: the same SSE operations (no FMA: the same bits) in
+    /// the three-operand encoding.
+    ///
+    /// # Safety
+    /// The CPU has AVX.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx")]
+    unsafe fn run_avx<M>(
+        &self,
+        ds: &mut [f32],
+        ns: &mut [Vec3],
+        ms: &mut [M],
+        nodes: &mut [Node],
+        accs: &mut [Acc],
+        step: &impl Fn(&mut f32, &mut Vec3, &mut M, f32, Vec3),
+    ) -> [f64; partial::LEN] {
+        self.run(ds, ns, ms, nodes, accs, step)
+    }
 }
 
 #[cfg(test)]
