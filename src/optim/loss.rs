@@ -624,7 +624,9 @@ pub(crate) fn loss_and_step<M: Send>(
     grad: &mut Gradient,
     step: impl Fn(&mut f32, &mut Vec3, &mut M, f32, Vec3) + Sync + Send,
 ) -> LossParts {
-    edge_pass(graph, level.grid.width(), &grad.node, &mut grad.acc, &mut grad.planar, p.alpha);
+    // One choice of loop for both passes: the AVX step where the edge pass runs on AVX.
+    let kernel = EdgeKernel::detect();
+    edge_pass_on(kernel, graph, level.grid.width(), &grad.node, &mut grad.acc, &mut grad.planar, p.alpha);
     let n = level.len();
     let k = EndScales::new(level, p);
     let Gradient { node, acc, planar, partials, .. } = &mut *grad;
@@ -639,13 +641,11 @@ pub(crate) fn loss_and_step<M: Send>(
         .zip(partials.iter_mut())
         .enumerate()
         .collect();
-    #[cfg(target_arch = "x86_64")]
-    let avx = std::arch::is_x86_feature_detected!("avx");
     par::for_each_item(work, |(chunk, (((((ds, ns), ms), nodes), accs), part))| {
         let chunk = StepChunk { level, first: chunk * CHUNK, planar, scale, k };
         #[cfg(target_arch = "x86_64")]
-        if avx {
-            // SAFETY: the CPU has AVX (checked above).
+        if kernel == EdgeKernel::AvxPairs {
+            // SAFETY: the AVX kernel is chosen only where the CPU has AVX.
             *part = unsafe { chunk.run_avx(ds, ns, ms, nodes, accs, &step) };
             return;
         }

@@ -43,19 +43,12 @@ const NHAT: usize = std::mem::offset_of!(Node, nhat);
 const POINT: usize = std::mem::offset_of!(Node, point);
 const _: () = assert!(std::mem::offset_of!(Acc, point) == 0 && std::mem::offset_of!(Acc, nhat) == 16);
 
-/// The in-lane (per 128-bit half) version of [`crate::optim::lanes::transpose`].
+/// The in-lane (per 128-bit half) version of [`crate::optim::lanes::transpose`]: the first
+/// three rows of [`transpose4`].
 #[inline(always)]
 unsafe fn transpose(a: __m256, b: __m256, c: __m256, d: __m256) -> [__m256; 3] {
-    let ab_lo = _mm256_unpacklo_ps(a, b); // ax bx ay by
-    let cd_lo = _mm256_unpacklo_ps(c, d); // cx dx cy dy
-    let ab_hi = _mm256_unpackhi_ps(a, b); // az bz ..
-    let cd_hi = _mm256_unpackhi_ps(c, d); // cz dz ..
-    let pd = _mm256_castps_pd;
-    [
-        _mm256_castpd_ps(_mm256_unpacklo_pd(pd(ab_lo), pd(cd_lo))),
-        _mm256_castpd_ps(_mm256_unpackhi_pd(pd(ab_lo), pd(cd_lo))),
-        _mm256_castpd_ps(_mm256_unpacklo_pd(pd(ab_hi), pd(cd_hi))),
-    ]
+    let [x, y, z, _] = transpose4(a, b, c, d);
+    [x, y, z]
 }
 
 /// A 4×4 transpose in each half: lane l of the result's c-th vector is lane c of the l-th input.
