@@ -539,6 +539,105 @@ fn pixel_end(
     (gd, ((gn - nq * nq.dot(gn)) / len).into())
 }
 
+/// sign() per lane: 1, −1, or 0 (also for NaN).
+#[inline(always)]
+fn sign4(x: Vec4) -> Vec4 {
+    let zero = Vec4::ZERO;
+    Vec4::select(x.cmpgt(zero), Vec4::ONE, Vec4::select(x.cmplt(zero), -Vec4::ONE, zero))
+}
+
+/// x, y and z of four [`Vec3`] as three lane vectors.
+#[inline(always)]
+fn lanes_of(v: &[Vec3]) -> [Vec4; 3] {
+    lanes::transpose(Vec3A::from(v[0]), Vec3A::from(v[1]), Vec3A::from(v[2]), Vec3A::from(v[3]))
+}
+
+/// [`pixel_end`] of the four pixels q … q+3, lanes = pixels: each lane runs pixel_end's IEEE
+/// operations in its order (the dot products as glam sums them, (x + y) + z; f32::max and
+/// sign() as selects), so each pixel gets pixel_end's bits. The reductions stay scalar, in
+/// pixel order per slot. The accumulators are read and cleared.
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn pixel_ends4(
+    level: &Level,
+    q: usize,
+    depth: &[f32],
+    normal: &[Vec3],
+    node: &[Node],
+    acc: &mut [Acc],
+    planar: &[f32],
+    scale: &[f32; 6],
+    k: EndScales,
+    sums: &mut [f64; partial::LEN],
+) -> [(f32, Vec3); 4] {
+    let acc: [Acc; 4] = std::array::from_fn(|t| std::mem::take(&mut acc[t]));
+    let [apx, apy, apz] = lanes::transpose(acc[0].point, acc[1].point, acc[2].point, acc[3].point);
+    let [anx, any, anz] = lanes::transpose(acc[0].nhat, acc[1].nhat, acc[2].nhat, acc[3].nhat);
+    let [sx, sy, sz] = lanes_of(&level.dirs[q..q + 4]);
+    let kp = Vec4::splat(k.planar);
+    let mut gd = ((apx * sx + apy * sy) + apz * sz) * kp;
+    let mut gn = [anx * kp, any * kp, anz * kp];
+    for &p in planar {
+        sums[partial::PLANAR] += p as f64;
+    }
+    let conf = &level.confidence[q..q + 4];
+    let m = Vec4::from_slice(conf);
+    let live = m.cmpgt(Vec4::ZERO);
+    // λ_c of each pixel's face, read only where the pixel counts (as pixel_end reads it).
+    let lambda: [f32; 4] = std::array::from_fn(|t| if conf[t] > 0.0 { scale[level.face[q + t] as usize] } else { 0.0 });
+    let dbar = Vec4::from_slice(&level.depth_bar[q..q + 4]);
+    let d = Vec4::from_slice(depth);
+    let r = d - Vec4::from_array(lambda) * dbar;
+    let kd = Vec4::splat(k.data);
+    gd = Vec4::select(live, gd + ((Vec4::splat(k.wd) * sign4(r)) * m) * kd, gd);
+    let [nqx, nqy, nqz] = lanes::transpose(node[0].nhat, node[1].nhat, node[2].nhat, node[3].nhat);
+    let [nbx, nby, nbz] = lanes_of(&level.normal_bar[q..q + 4]);
+    let dn = [nqx - nbx, nqy - nby, nqz - nbz];
+    let wn = (Vec4::splat(k.wn) * m) * kd;
+    for (g, e) in gn.iter_mut().zip(&dn) {
+        *g = Vec4::select(live, *g + sign4(*e) * wn, *g);
+    }
+    let dn_l1 = (dn[0].abs() + dn[1].abs()) + dn[2].abs();
+    let dn_l1 = dn_l1.to_array();
+    for t in 0..4 {
+        let m = conf[t];
+        if m > 0.0 {
+            let c = level.face[q + t] as usize;
+            let (m, dbar) = (m as f64, level.depth_bar[q + t] as f64);
+            let r = depth[t] as f64 - scale[c] as f64 * dbar;
+            sums[partial::DEPTH] += r.abs() * m;
+            sums[partial::SCALE + c] -= k.wd as f64 * (sign(r as f32) as f64) * dbar * m;
+            sums[partial::NORMAL] += dn_l1[t] as f64 * m;
+        }
+    }
+    // Through the normalisation n̂ = n/‖n‖: ‖n‖ as f32::max(length, ε) does it.
+    let [nx, ny, nz] = lanes_of(normal);
+    let length = lanes::sqrt((nx * nx + ny * ny) + nz * nz);
+    let eps = Vec4::splat(EPS_LENGTH);
+    let len = Vec4::select(length.cmpgt(eps), length, eps);
+    let dot = (nqx * gn[0] + nqy * gn[1]) + nqz * gn[2];
+    let [ox, oy, oz] = [(gn[0] - nqx * dot) / len, (gn[1] - nqy * dot) / len, (gn[2] - nqz * dot) / len];
+    let (gd, ox, oy, oz) = (gd.to_array(), ox.to_array(), oy.to_array(), oz.to_array());
+    std::array::from_fn(|t| (gd[t], Vec3::new(ox[t], oy[t], oz[t])))
+}
+
+/// [`Node::new`] of four pixels, lanes = pixels, with its bits: n̂ = n · (1/‖n‖) where that
+/// reciprocal is finite and positive (glam's normalize_or), else −S; P = S·D.
+#[inline(always)]
+fn nodes4(dirs: &[Vec3], depth: &[f32], normal: &[Vec3], out: &mut [Node]) {
+    let [sx, sy, sz] = lanes_of(dirs);
+    let [nx, ny, nz] = lanes_of(normal);
+    let rcp = Vec4::ONE / lanes::sqrt((nx * nx + ny * ny) + nz * nz);
+    let ok = rcp.cmpgt(Vec4::ZERO) & rcp.cmplt(Vec4::INFINITY);
+    let pick = |n: Vec4, s: Vec4| Vec4::select(ok, n * rcp, -s).to_array();
+    let (hx, hy, hz) = (pick(nx, sx), pick(ny, sy), pick(nz, sz));
+    let d = Vec4::from_slice(depth);
+    let (px, py, pz) = ((sx * d).to_array(), (sy * d).to_array(), (sz * d).to_array());
+    for (t, o) in out.iter_mut().enumerate() {
+        *o = Node { nhat: Vec3A::new(hx[t], hy[t], hz[t]), point: Vec3A::new(px[t], py[t], pz[t]) };
+    }
+}
+
 /// Empties the per-chunk partial sums for an evaluation of `n` pixels.
 fn clear_partials(partials: &mut Vec<[f64; partial::LEN]>, n: usize) {
     partials.clear();
@@ -693,16 +792,38 @@ impl StepChunk<'_> {
         for (group, ((((ds, ns), ms), nodes), accs)) in groups.enumerate() {
             let first = base + group * STEP_GROUP;
             let mut grads = [(0.0f32, Vec3::ZERO); STEP_GROUP];
-            let pixels = grads.iter_mut().zip(&*ds).zip(&*ns).zip(&*nodes).zip(accs.iter_mut()).enumerate();
-            for (t, ((((g, d), nrm), nd), a)) in pixels {
-                let (q, acc) = (first + t, std::mem::take(a));
-                *g = pixel_end(level, q, *d, *nrm, nd.nhat, acc, planar[q], scale, k, &mut sums);
+            // Whole quads as lanes (pixel_ends4: pixel_end's bits), a last partial quad pixel
+            // by pixel.
+            let quads = ds.len() / 4;
+            for t in 0..quads {
+                let at = 4 * t;
+                let ends = pixel_ends4(
+                    level,
+                    first + at,
+                    &ds[at..at + 4],
+                    &ns[at..at + 4],
+                    &nodes[at..at + 4],
+                    &mut accs[at..at + 4],
+                    &planar[first + at..first + at + 4],
+                    scale,
+                    k,
+                    &mut sums,
+                );
+                grads[at..at + 4].copy_from_slice(&ends);
+            }
+            for t in 4 * quads..ds.len() {
+                let (q, acc) = (first + t, std::mem::take(&mut accs[t]));
+                grads[t] = pixel_end(level, q, ds[t], ns[t], nodes[t].nhat, acc, planar[q], scale, k, &mut sums);
             }
             for (((d, nrm), m), &(gd, gn)) in ds.iter_mut().zip(ns.iter_mut()).zip(ms.iter_mut()).zip(&grads) {
                 step(d, nrm, m, gd, gn);
             }
-            for (t, ((nd, d), nrm)) in nodes.iter_mut().zip(&*ds).zip(&*ns).enumerate() {
-                *nd = Node::new(dirs[first + t], *d, *nrm);
+            for t in 0..quads {
+                let at = 4 * t;
+                nodes4(&dirs[first + at..first + at + 4], &ds[at..at + 4], &ns[at..at + 4], &mut nodes[at..at + 4]);
+            }
+            for t in 4 * quads..ds.len() {
+                nodes[t] = Node::new(dirs[first + t], ds[t], ns[t]);
             }
         }
         sums
@@ -806,13 +927,23 @@ mod tests {
         }
     }
 
-    fn fused_step_matches_the_plain_gradient((level, graph, params): (Level, Graph, RefineParams)) {
+    fn fused_step_matches_the_plain_gradient((mut level, graph, params): (Level, Graph, RefineParams)) {
         let n = level.len();
         let mut rng = SplitMix64::new(11);
         let scale = [1.02f32, 0.98, 1.0, 1.01, 0.99, 1.03];
+        // Pixels outside the data terms' masks (every 7th), among the four-pixel lanes.
+        for i in (3..n).step_by(7) {
+            level.confidence[i] = 0.0;
+        }
         let depth: Vec<f32> = (0..n).map(|i| level.depth_bar[i] * (1.0 + 0.05 * rng.gaussian())).collect();
+        // A zero normal (‖n‖ clamped to ε) at every 13th pixel, and at every 11th one that the
+        // step below turns into zero (n̂ falls back to −S).
         let normal: Vec<Vec3> = (0..n)
-            .map(|i| level.normal_bar[i] + 0.2 * Vec3::new(rng.gaussian(), rng.gaussian(), rng.gaussian()))
+            .map(|i| match i {
+                _ if i % 13 == 0 => Vec3::ZERO,
+                _ if i % 11 == 0 => -0.1 * Vec3::X,
+                _ => level.normal_bar[i] + 0.2 * Vec3::new(rng.gaussian(), rng.gaussian(), rng.gaussian()),
+            })
             .collect();
         let mut plain = Gradient::zeros(n);
         let parts = loss_and_gradient(&level, &graph, &depth, &normal, &scale, &params, &mut plain);
@@ -836,6 +967,10 @@ mod tests {
         // The next evaluation starts from the stepped variables' n̂ and P.
         let mut reloaded = Gradient::zeros(n);
         reloaded.load(&level, &d, &nr);
+        for (i, (a, b)) in fused.node.iter().zip(&reloaded.node).enumerate() {
+            let bits = |v: Vec3A| v.to_array().map(f32::to_bits);
+            assert_eq!((bits(a.nhat), bits(a.point)), (bits(b.nhat), bits(b.point)), "n̂ and P of pixel {i}");
+        }
         let next = loss_and_gradient_loaded(&level, &graph, &d, &nr, &scale, &params, &mut fused);
         let fresh = loss_and_gradient_loaded(&level, &graph, &d, &nr, &scale, &params, &mut reloaded);
         assert_eq!(next, fresh);
