@@ -554,7 +554,8 @@ fn lanes_of(v: &[Vec3]) -> [Vec4; 3] {
 
 /// [`pixel_end`] of the four pixels q … q+3, lanes = pixels: each lane runs pixel_end's IEEE
 /// operations in its order (the dot products as glam sums them, (x + y) + z; f32::max and
-/// sign() as selects), so each pixel gets pixel_end's bits. The reductions stay scalar, in
+/// sign() as selects: a lane max would propagate NaN in wasm, where f32::max does not), so each
+/// pixel gets pixel_end's bits. The reductions stay scalar, in
 /// pixel order per slot. The accumulators are read and cleared.
 #[inline(always)]
 #[allow(clippy::too_many_arguments)]
@@ -604,7 +605,7 @@ fn pixel_ends4(
         if m > 0.0 {
             let c = level.face[q + t] as usize;
             let (m, dbar) = (m as f64, level.depth_bar[q + t] as f64);
-            let r = depth[t] as f64 - scale[c] as f64 * dbar;
+            let r = depth[t] as f64 - lambda[t] as f64 * dbar;
             sums[partial::DEPTH] += r.abs() * m;
             sums[partial::SCALE + c] -= k.wd as f64 * (sign(r as f32) as f64) * dbar * m;
             sums[partial::NORMAL] += dn_l1[t] as f64 * m;
