@@ -69,7 +69,7 @@ before=$(stat -c %s "$wasm")
 if [ "$wasm_opt" != none ]; then
   # The features rustc 1.95 targets by default for wasm32-unknown-unknown (LLVM's generic CPU);
   # wasm-opt must accept them all, and adds none.
-  # --no-inline first: the plain build's per-chunk functions (src/optim/par.rs, `serial`) must
+  # --no-inline first: the plain build's per-chunk functions (src/par.rs, `serial`) must
   # stay calls of their own, or V8 runs a level's whole graph build or plane fit on its baseline
   # code (it swaps in optimised code only between calls); -Oz inlines a function with one caller.
   opt_flags=(--no-inline='*par::serial::*' "$wasm_opt" --strip-debug --strip-producers

@@ -31,6 +31,7 @@ pub mod js_options;
 pub mod metrics;
 pub mod model;
 pub mod optim;
+pub(crate) mod par;
 #[cfg(feature = "onnx")]
 pub mod pipeline;
 pub mod progress;

@@ -73,13 +73,8 @@ impl ErpGrid {
 
     /// The unit rays of every pixel, row-major.
     pub fn dirs(&self) -> Vec<Vec3> {
-        let mut out = Vec::with_capacity(self.len());
-        for v in 0..self.height {
-            for u in 0..self.width {
-                out.push(self.dir_from_pixel(u, v));
-            }
-        }
-        out
+        let w = self.width.max(1);
+        crate::par::map_range(self.len(), |k| self.dir_from_pixel(k % w, k / w))
     }
 }
 

@@ -92,11 +92,13 @@ pub fn faces_from_erp_colour_in_view(
     let grid = check_erp(erp)?;
     let cam = CubeFace::new(face_size)?;
     Ok(Face::ALL.map(|face| {
-        Image::from_fn(face_size, face_size, |i, j| {
+        let pixels = crate::par::map_range(face_size * face_size, |k| {
+            let (i, j) = (k % face_size, k / face_size);
             let dir = view.dir_from_face_pixel(&cam, face, i, j);
             let (x, y) = super::erp_xy_from_dir(dir, grid.width(), grid.height());
             sample_erp_bilinear(erp, x, y)
-        })
+        });
+        Image { width: face_size, height: face_size, pixels }
     }))
 }
 
@@ -177,20 +179,17 @@ impl ErpFaceMap {
     /// Builds the lookup for the faces of the cubemap `view` (issue 15).
     pub fn new_in_view(grid: ErpGrid, face_size: usize, view: CubeView) -> Result<Self, GeometryError> {
         let cam = CubeFace::new(face_size)?;
-        let n = grid.len();
-        let (mut face_index, mut face_pixel, mut rho) =
-            (Vec::with_capacity(n), Vec::with_capacity(n), Vec::with_capacity(n));
-        for v in 0..grid.height() {
-            for u in 0..grid.width() {
-                let dir = view.dir_in_view(grid.dir_from_pixel(u, v));
-                let face = Face::from_dir(dir);
-                let (x, y) = cam.face_xy_from_dir(face, dir).unwrap_or((0.0, 0.0));
-                let (i, j) = cam.pixel_from_xy(x, y);
-                face_index.push(face.index() as u8);
-                face_pixel.push((j * face_size + i) as u32);
-                rho.push(cam.rho_at_pixel(i, j));
-            }
-        }
+        let w = grid.width();
+        let sources = crate::par::map_range(grid.len(), |k| {
+            let dir = view.dir_in_view(grid.dir_from_pixel(k % w, k / w));
+            let face = Face::from_dir(dir);
+            let (x, y) = cam.face_xy_from_dir(face, dir).unwrap_or((0.0, 0.0));
+            let (i, j) = cam.pixel_from_xy(x, y);
+            (face.index() as u8, (j * face_size + i) as u32, cam.rho_at_pixel(i, j))
+        });
+        let face_index = sources.iter().map(|s| s.0).collect();
+        let face_pixel = sources.iter().map(|s| s.1).collect();
+        let rho = sources.iter().map(|s| s.2).collect();
         Ok(Self { grid, cam, view, face_index, face_pixel, rho })
     }
 
@@ -241,16 +240,14 @@ impl ErpFaceMap {
     /// (NaN, ≤ 0 and ∞ are carried through unchanged for the caller's mask).
     pub fn radial_depth_from_faces(&self, z_depth: &FaceSet<f32>) -> Result<Image<f32>, GeometryError> {
         self.check(z_depth)?;
-        let pixels = (0..self.grid.len())
-            .map(|k| {
-                let z = z_depth[self.face_index[k] as usize].pixels[self.face_pixel[k] as usize];
-                if z.is_finite() && z > 0.0 {
-                    z * self.rho[k]
-                } else {
-                    z
-                }
-            })
-            .collect();
+        let pixels = crate::par::map_range(self.grid.len(), |k| {
+            let z = z_depth[self.face_index[k] as usize].pixels[self.face_pixel[k] as usize];
+            if z.is_finite() && z > 0.0 {
+                z * self.rho[k]
+            } else {
+                z
+            }
+        });
         Ok(Image { width: self.grid.width(), height: self.grid.height(), pixels })
     }
 
@@ -258,26 +255,23 @@ impl ErpFaceMap {
     /// camera. A zero or non-finite normal becomes the zero vector (the caller treats it as missing).
     pub fn normals_from_faces(&self, normals_cam: &FaceSet<Vec3>) -> Result<Image<Vec3>, GeometryError> {
         self.check(normals_cam)?;
-        let mut pixels = Vec::with_capacity(self.grid.len());
-        for v in 0..self.grid.height() {
-            for u in 0..self.grid.width() {
-                let k = v * self.grid.width() + u;
-                let c = self.face_index[k] as usize;
-                let n_cam = normals_cam[c].pixels[self.face_pixel[k] as usize];
-                let n = self.view.world_from_cam(Face::ALL[c]) * n_cam;
-                let len = n.length();
-                pixels.push(if len.is_finite() && len > 1e-12 {
-                    let n = n / len;
-                    if n.dot(self.grid.dir_from_pixel(u, v)) > 0.0 {
-                        -n
-                    } else {
-                        n
-                    }
+        let w = self.grid.width();
+        let pixels = crate::par::map_range(self.grid.len(), |k| {
+            let c = self.face_index[k] as usize;
+            let n_cam = normals_cam[c].pixels[self.face_pixel[k] as usize];
+            let n = self.view.world_from_cam(Face::ALL[c]) * n_cam;
+            let len = n.length();
+            if len.is_finite() && len > 1e-12 {
+                let n = n / len;
+                if n.dot(self.grid.dir_from_pixel(k % w, k / w)) > 0.0 {
+                    -n
                 } else {
-                    Vec3::ZERO
-                });
+                    n
+                }
+            } else {
+                Vec3::ZERO
             }
-        }
+        });
         Ok(Image { width: self.grid.width(), height: self.grid.height(), pixels })
     }
 

@@ -356,36 +356,35 @@ const OFFSET_RIDGE: f64 = 2e-2;
 /// The normalised model output per ERP pixel, bilinear within its face (NaN where a neighbour
 /// is not finite), with the face and ρ = ‖K⁻¹p̃‖ = 1/(S·axis) of the exact direction: slopes of
 /// ln ρ need smooth samples, which the nearest-pixel merge does not give.
-fn sample_faces(raw: &FaceSet<f32>, grid: ErpGrid, norm: &dyn Fn(f32) -> f64) -> Result<Samples, SolveError> {
+fn sample_faces(raw: &FaceSet<f32>, grid: ErpGrid, norm: &(dyn Fn(f32) -> f64 + Sync)) -> Result<Samples, SolveError> {
     let f = face_size_of(raw)?;
     let cam = CubeFace::new(f)?;
-    let n = grid.len();
-    let (mut y, mut face, mut rho) = (Vec::with_capacity(n), Vec::with_capacity(n), Vec::with_capacity(n));
     let max = (f - 1) as f64;
-    for v in 0..grid.height() {
-        for u in 0..grid.width() {
-            let dir = grid.dir_from_pixel(u, v);
-            let c = Face::from_dir(dir);
-            let (x, yy) = cam.face_xy_from_dir(c, dir).unwrap_or((0.0, 0.0));
-            let (px, py) = ((x - 0.5).clamp(0.0, max), (yy - 0.5).clamp(0.0, max));
-            let (x0, y0) = (px.floor() as usize, py.floor() as usize);
-            let (x1, y1) = ((x0 + 1).min(f - 1), (y0 + 1).min(f - 1));
-            let (fx, fy) = (px - x0 as f64, py - y0 as f64);
-            let at = |i: usize, j: usize| raw[c.index()].pixels[j * f + i];
-            let corners = [at(x0, y0), at(x1, y0), at(x0, y1), at(x1, y1)];
-            let value = if corners.iter().all(|v| v.is_finite()) {
-                let [a, b, cc, d] = corners.map(norm);
-                (a * (1.0 - fx) + b * fx) * (1.0 - fy) + (cc * (1.0 - fx) + d * fx) * fy
-            } else {
-                f64::NAN
-            };
-            let axis = c.world_from_cam() * glam::Vec3::Z;
-            y.push(value);
-            face.push(c.index());
-            rho.push(1.0 / (dir.dot(axis) as f64).max(1e-6));
-        }
-    }
-    Ok(Samples { y, face, rho })
+    let w = grid.width();
+    let samples = crate::par::map_range(grid.len(), |k| {
+        let dir = grid.dir_from_pixel(k % w, k / w);
+        let c = Face::from_dir(dir);
+        let (x, yy) = cam.face_xy_from_dir(c, dir).unwrap_or((0.0, 0.0));
+        let (px, py) = ((x - 0.5).clamp(0.0, max), (yy - 0.5).clamp(0.0, max));
+        let (x0, y0) = (px.floor() as usize, py.floor() as usize);
+        let (x1, y1) = ((x0 + 1).min(f - 1), (y0 + 1).min(f - 1));
+        let (fx, fy) = (px - x0 as f64, py - y0 as f64);
+        let at = |i: usize, j: usize| raw[c.index()].pixels[j * f + i];
+        let corners = [at(x0, y0), at(x1, y0), at(x0, y1), at(x1, y1)];
+        let value = if corners.iter().all(|v| v.is_finite()) {
+            let [a, b, cc, d] = corners.map(norm);
+            (a * (1.0 - fx) + b * fx) * (1.0 - fy) + (cc * (1.0 - fx) + d * fx) * fy
+        } else {
+            f64::NAN
+        };
+        let axis = c.world_from_cam() * glam::Vec3::Z;
+        (value, c.index(), 1.0 / (dir.dot(axis) as f64).max(1e-6))
+    });
+    Ok(Samples {
+        y: samples.iter().map(|s| s.0).collect(),
+        face: samples.iter().map(|s| s.1).collect(),
+        rho: samples.iter().map(|s| s.2).collect(),
+    })
 }
 
 /// Per ERP pixel: the normalised output, its face, and ρ.
@@ -438,6 +437,12 @@ fn median_f64(v: &mut [f64]) -> f64 {
 /// Seam pairs of 4-neighbours i | j on two faces, each with two more pixels on its own face
 /// (i−1, i−2 and j+1, j+2 along the same line), all finite.
 fn seam_pairs(y: &[f64], face: &[usize], w: usize, h: usize) -> Vec<Pair> {
+    // Row by row in parallel, joined in row order: the list one loop over the image makes.
+    crate::par::map_range(h, |v| seam_pairs_of_row(y, face, w, h, v)).concat()
+}
+
+/// The pairs of [`seam_pairs`] whose centre pixels lie in row `v`, in its order.
+fn seam_pairs_of_row(y: &[f64], face: &[usize], w: usize, h: usize, v: usize) -> Vec<Pair> {
     let mut out = Vec::new();
     let mut push = |line: [usize; STENCIL]| {
         let (i, j) = (line[SIDE - 1], line[SIDE]);
@@ -452,12 +457,10 @@ fn seam_pairs(y: &[f64], face: &[usize], w: usize, h: usize) -> Vec<Pair> {
         out.push(Pair { a: fa, b: fb, ya: 1.5 * y[i] - 0.5 * y[m1], yb: 1.5 * y[j] - 0.5 * y[p1], px: line });
     };
     let offset = |k: usize| k as isize - SIDE as isize + 1;
-    for v in 0..h {
-        for u in 0..w {
-            push(std::array::from_fn(|k| (u as isize + offset(k)).rem_euclid(w as isize) as usize + v * w));
-            if v + 1 >= SIDE && v + SIDE < h {
-                push(std::array::from_fn(|k| (v as isize + offset(k)) as usize * w + u));
-            }
+    for u in 0..w {
+        push(std::array::from_fn(|k| (u as isize + offset(k)).rem_euclid(w as isize) as usize + v * w));
+        if v + 1 >= SIDE && v + SIDE < h {
+            push(std::array::from_fn(|k| (v as isize + offset(k)) as usize * w + u));
         }
     }
     out

@@ -290,16 +290,14 @@ pub fn planarity_confidence(
         *finite.select_nth_unstable_by(mid, f32::total_cmp).1
     }
     .max(1e-6);
-    let raw: Vec<f32> = (0..residual_rel.len())
-        .map(|i| {
-            let r = residual_rel[i];
-            if valid[i] && r.is_finite() {
-                (-0.5 * (r / (2.0 * median)).powi(2)).exp()
-            } else {
-                0.0
-            }
-        })
-        .collect();
+    let raw: Vec<f32> = par::map_range(residual_rel.len(), |i| {
+        let r = residual_rel[i];
+        if valid[i] && r.is_finite() {
+            (-0.5 * (r / (2.0 * median)).powi(2)).exp()
+        } else {
+            0.0
+        }
+    });
     blur_clip_mask(&raw, depth_bar, valid, width, height, range_m, clip)
 }
 

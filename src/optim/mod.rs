@@ -32,7 +32,7 @@ pub mod guard;
 mod lanes;
 pub mod linalg;
 pub mod loss;
-mod par;
+use crate::par;
 pub mod prepare;
 pub mod solver;
 pub mod views;

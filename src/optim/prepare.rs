@@ -15,6 +15,7 @@ use super::confidence::{
 use super::graph::{grey, GeometryGuide, Graph};
 use super::views::{fuse, joint_scales, MergedView, ViewFaces};
 use super::{FacePredictions, Method, RefineParams, SolveError};
+use crate::par;
 
 /// Number of pyramid levels.
 pub const LEVELS: usize = 3;
@@ -88,7 +89,8 @@ pub fn downsample_rgb(img: &Image<[f32; 3]>, width: usize, height: usize) -> Ima
         return img.clone();
     }
     let (sx, sy) = (img.width as f64 / width as f64, img.height as f64 / height as f64);
-    Image::from_fn(width, height, |u, v| {
+    let pixels = par::map_range(width * height, |k| {
+        let (u, v) = (k % width, k / width);
         let (x0, x1) = ((u as f64 * sx).floor() as usize, (((u + 1) as f64 * sx).ceil() as usize).min(img.width));
         let (y0, y1) = ((v as f64 * sy).floor() as usize, (((v + 1) as f64 * sy).ceil() as usize).min(img.height));
         let mut acc = [0.0f32; 3];
@@ -103,7 +105,8 @@ pub fn downsample_rgb(img: &Image<[f32; 3]>, width: usize, height: usize) -> Ima
             }
         }
         acc.map(|a| a / n)
-    })
+    });
+    Image { width, height, pixels }
 }
 
 /// Fills invalid depth from valid 4-neighbours (repeated), then with the median of valid depth.
@@ -429,9 +432,10 @@ pub fn derive_normals_without_model(prepared: &mut Prepared, scales: &[f32; 6], 
 /// plane's own curvature is negligible at pixel scale), σ̂ = 1.4826·median|r|/√1.5 (robust to
 /// the depth edges). `None` when too few pixels qualify.
 pub fn noise_level_rel(depth: &[f32], valid: &[bool], face: &[u8], width: usize, height: usize) -> Option<f32> {
-    let mut r = Vec::with_capacity(2 * depth.len());
     let ok = |i: usize| valid[i] && depth[i] > 0.0 && depth[i].is_finite();
-    for v in 0..height {
+    // Row by row in parallel, joined in row order: the same list as one loop over the image.
+    let rows = par::map_range(height, |v| {
+        let mut r = Vec::with_capacity(2 * width);
         for u in 0..width {
             let i = v * width + u;
             if !ok(i) {
@@ -448,7 +452,9 @@ pub fn noise_level_rel(depth: &[f32], valid: &[bool], face: &[u8], width: usize,
                 }
             }
         }
-    }
+        r
+    });
+    let mut r: Vec<f32> = rows.concat();
     if r.len() < 16 {
         return None;
     }
@@ -475,7 +481,7 @@ impl Problem {
             .iter()
             .map(|level| {
                 let depth: Vec<f32> =
-                    (0..level.len()).map(|i| scales[level.face[i] as usize] * level.depth_bar[i]).collect();
+                    par::map_range(level.len(), |i| scales[level.face[i] as usize] * level.depth_bar[i]);
                 let guide = (params.sigma_geometry > 0.0).then_some(GeometryGuide {
                     depth_m: &depth,
                     normals: &level.normal_bar,
