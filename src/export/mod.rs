@@ -184,6 +184,7 @@ pub fn point_cloud_ply(
     )
     .into_bytes();
     out.reserve(count * 27);
+    let rays = grid.rays();
     for v in 0..grid.height() {
         for u in 0..grid.width() {
             let k = v * grid.width() + u;
@@ -191,7 +192,7 @@ pub fn point_cloud_ply(
             if !valid(d) {
                 continue;
             }
-            let s = grid.dir_from_pixel(u, v);
+            let s = rays.dir(u, v);
             let p = point_in_export(s * d);
             let n = point_in_export(normals_world.map(|n| n.pixels[k]).unwrap_or(-s));
             for x in [p.x, p.y, p.z, n.x, n.y, n.z] {

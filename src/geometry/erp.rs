@@ -73,8 +73,51 @@ impl ErpGrid {
 
     /// The unit rays of every pixel, row-major.
     pub fn dirs(&self) -> Vec<Vec3> {
-        let w = self.width.max(1);
-        crate::par::map_range(self.len(), |k| self.dir_from_pixel(k % w, k / w))
+        let rays = self.rays();
+        let w = self.width;
+        crate::par::map_range(self.len(), |k| rays.dir(k % w, k / w))
+    }
+
+    /// The sines and cosines of every column's longitude and every row's latitude, so that a
+    /// pass over all pixels takes W + H `sin_cos` instead of W·H: [`ErpRays::dir`] is
+    /// [`ErpGrid::dir_from_pixel`], the same bits.
+    pub fn rays(&self) -> ErpRays {
+        let theta = |u: usize| (u as f64 + 0.5) / self.width as f64 * 2.0 * PI - PI;
+        let phi = |v: usize| PI / 2.0 - (v as f64 + 0.5) / self.height as f64 * PI;
+        ErpRays {
+            width: self.width,
+            height: self.height,
+            columns: (0..self.width).map(|u| theta(u).sin_cos()).collect(),
+            rows: (0..self.height).map(|v| phi(v).sin_cos()).collect(),
+        }
+    }
+}
+
+/// Per-column (sin θ, cos θ) and per-row (sin φ, cos φ) of an [`ErpGrid`] ([`ErpGrid::rays`]).
+#[derive(Clone, Debug)]
+pub struct ErpRays {
+    width: usize,
+    height: usize,
+    columns: Vec<(f64, f64)>,
+    rows: Vec<(f64, f64)>,
+}
+
+impl ErpRays {
+    /// Unit ray through the centre of pixel (u, v): [`ErpGrid::dir_from_pixel`]'s value.
+    #[inline]
+    pub fn dir(&self, u: usize, v: usize) -> Vec3 {
+        let ((st, ct), (sp, cp)) = (self.columns[u], self.rows[v]);
+        Vec3::new((st * cp) as f32, sp as f32, (ct * cp) as f32)
+    }
+
+    /// The grid's width.
+    pub fn width(&self) -> usize {
+        self.width
+    }
+
+    /// The grid's height.
+    pub fn height(&self) -> usize {
+        self.height
     }
 }
 
@@ -117,6 +160,22 @@ mod tests {
         assert!(right.x > 0.99, "3/4 of the width looks toward +x: {right}");
         let top = g.dir_from_pixel(10, 0);
         assert!(top.y > 0.99, "row 0 looks up: {top}");
+    }
+
+    #[test]
+    fn the_ray_table_gives_dir_from_pixel_bit_for_bit() {
+        for (w, h) in [(16, 8), (1024, 512), (1092, 546), (2018, 1009)] {
+            let g = ErpGrid::new(w, h).unwrap();
+            let rays = g.rays();
+            assert_eq!((rays.width(), rays.height()), (w, h));
+            for v in 0..h {
+                for u in 0..w {
+                    let (a, b) = (rays.dir(u, v), g.dir_from_pixel(u, v));
+                    assert_eq!(a.to_array().map(f32::to_bits), b.to_array().map(f32::to_bits), "{w}×{h} ({u}, {v})");
+                }
+            }
+            assert_eq!(g.dirs().len(), w * h);
+        }
     }
 
     #[test]

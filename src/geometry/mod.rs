@@ -25,7 +25,7 @@ pub mod scale;
 mod views;
 
 pub use cubemap::{CubeFace, Face};
-pub use erp::{dir_from_erp_xy, erp_xy_from_dir, ErpGrid, MAX_ERP_HEIGHT, MIN_ERP_HEIGHT};
+pub use erp::{dir_from_erp_xy, erp_xy_from_dir, ErpGrid, ErpRays, MAX_ERP_HEIGHT, MIN_ERP_HEIGHT};
 pub use image::Image;
 pub use resample::{
     erp_from_faces_colour, face_size_of, faces_from_erp_colour, faces_from_erp_colour_in_view, faces_from_erp_depth,

@@ -179,9 +179,9 @@ impl ErpFaceMap {
     /// Builds the lookup for the faces of the cubemap `view` (issue 15).
     pub fn new_in_view(grid: ErpGrid, face_size: usize, view: CubeView) -> Result<Self, GeometryError> {
         let cam = CubeFace::new(face_size)?;
-        let w = grid.width();
+        let (w, rays) = (grid.width(), grid.rays());
         let sources = crate::par::map_range(grid.len(), |k| {
-            let dir = view.dir_in_view(grid.dir_from_pixel(k % w, k / w));
+            let dir = view.dir_in_view(rays.dir(k % w, k / w));
             let face = Face::from_dir(dir);
             let (x, y) = cam.face_xy_from_dir(face, dir).unwrap_or((0.0, 0.0));
             let (i, j) = cam.pixel_from_xy(x, y);
@@ -255,7 +255,7 @@ impl ErpFaceMap {
     /// camera. A zero or non-finite normal becomes the zero vector (the caller treats it as missing).
     pub fn normals_from_faces(&self, normals_cam: &FaceSet<Vec3>) -> Result<Image<Vec3>, GeometryError> {
         self.check(normals_cam)?;
-        let w = self.grid.width();
+        let (w, rays) = (self.grid.width(), self.grid.rays());
         let pixels = crate::par::map_range(self.grid.len(), |k| {
             let c = self.face_index[k] as usize;
             let n_cam = normals_cam[c].pixels[self.face_pixel[k] as usize];
@@ -263,7 +263,7 @@ impl ErpFaceMap {
             let len = n.length();
             if len.is_finite() && len > 1e-12 {
                 let n = n / len;
-                if n.dot(self.grid.dir_from_pixel(k % w, k / w)) > 0.0 {
+                if n.dot(rays.dir(k % w, k / w)) > 0.0 {
                     -n
                 } else {
                     n

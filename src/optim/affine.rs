@@ -360,9 +360,9 @@ fn sample_faces(raw: &FaceSet<f32>, grid: ErpGrid, norm: &(dyn Fn(f32) -> f64 + 
     let f = face_size_of(raw)?;
     let cam = CubeFace::new(f)?;
     let max = (f - 1) as f64;
-    let w = grid.width();
+    let (w, rays) = (grid.width(), grid.rays());
     let samples = crate::par::map_range(grid.len(), |k| {
-        let dir = grid.dir_from_pixel(k % w, k / w);
+        let dir = rays.dir(k % w, k / w);
         let c = Face::from_dir(dir);
         let (x, yy) = cam.face_xy_from_dir(c, dir).unwrap_or((0.0, 0.0));
         let (px, py) = ((x - 0.5).clamp(0.0, max), (yy - 0.5).clamp(0.0, max));
