@@ -2,6 +2,18 @@
 //! Workers), a plain loop in the plain wasm build. Callers write one body; results are identical
 //! either way (each chunk is computed independently).
 
+/// The number of threads the parallel calls below run on (1 in the plain wasm build).
+pub fn threads() -> usize {
+    #[cfg(any(not(target_arch = "wasm32"), feature = "threads"))]
+    {
+        rayon::current_num_threads()
+    }
+    #[cfg(all(target_arch = "wasm32", not(feature = "threads")))]
+    {
+        1
+    }
+}
+
 /// Maps `0..n` to a vector, in parallel natively.
 pub fn map_range<T: Send>(n: usize, f: impl Fn(usize) -> T + Sync + Send) -> Vec<T> {
     #[cfg(not(target_arch = "wasm32"))]

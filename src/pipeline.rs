@@ -81,19 +81,30 @@ pub async fn run_pipeline_with<S: Solver, P: ProgressSink + ?Sized>(
     for (v, faces) in face_rgb_views.iter().enumerate() {
         let mut depth = Vec::with_capacity(6);
         let mut normals = Vec::with_capacity(6);
-        for (index, face) in faces.iter().enumerate() {
-            let p = model.predict_face(face).map_err(|e| match e {
-                ModelError::BadValues { model, bad, total } => {
-                    let which =
-                        if cube_views.len() > 1 { format!("view {v}, face {index}") } else { format!("face {index}") };
-                    ModelError::BadValues { model: format!("{model} ({which})"), bad, total }
+        // A small model's faces run side by side, one per thread (DepthModel::faces_at_once); each
+        // face is reported, in face order, once its group is done, and the first failing face
+        // (in face order) is the error.
+        let at_once = model.faces_at_once();
+        for (group, group_faces) in faces.chunks(at_once).enumerate() {
+            let results = model.predict_faces(group_faces);
+            for (k, p) in results.into_iter().enumerate() {
+                let index = group * at_once + k;
+                let p = p.map_err(|e| match e {
+                    ModelError::BadValues { model, bad, total } => {
+                        let which = if cube_views.len() > 1 {
+                            format!("view {v}, face {index}")
+                        } else {
+                            format!("face {index}")
+                        };
+                        ModelError::BadValues { model: format!("{model} ({which})"), bad, total }
+                    }
+                    other => other,
+                })?;
+                depth.push(p.z_depth);
+                normals.push(p.normals_cam);
+                if progress.report(Stage::Inference { done: 6 * v + index + 1, total }).await.is_break() {
+                    return Err(cancelled());
                 }
-                other => other,
-            })?;
-            depth.push(p.z_depth);
-            normals.push(p.normals_cam);
-            if progress.report(Stage::Inference { done: 6 * v + index + 1, total }).await.is_break() {
-                return Err(cancelled());
             }
         }
         inference_seconds = t0.elapsed().as_secs_f64();

@@ -306,6 +306,8 @@ pub struct DepthModel {
     plan: Plan,
     input_hw: [usize; 2],
     sha256: String,
+    /// The ONNX file's size, which [`DepthModel::faces_at_once`] goes by.
+    file_bytes: usize,
     /// Natively, where its matrix products run ([`set_inference_threads`] at load time). In wasm
     /// the threaded build's JS puts every model on the worker pool (`useThreadsForInference`).
     #[cfg(not(target_arch = "wasm32"))]
@@ -318,6 +320,11 @@ impl std::fmt::Debug for DepthModel {
         f.debug_struct("DepthModel").field("spec", &self.spec).field("input_hw", &self.input_hw).finish()
     }
 }
+
+/// The largest ONNX file whose faces [`DepthModel::faces_at_once`] runs side by side: FastDepth
+/// (5.8 MB) and models of its class, whose per-run activations are tens of MB. Depth Anything V2
+/// Small (99 MB), MiDaS and Metric3D run one face at a time.
+pub const CONCURRENT_FACES_MAX_BYTES: usize = 32 << 20;
 
 /// One face's prediction.
 #[derive(Clone, Debug)]
@@ -428,6 +435,7 @@ impl DepthModel {
             plan,
             input_hw: [h, w],
             sha256,
+            file_bytes: bytes.len(),
             #[cfg(not(target_arch = "wasm32"))]
             executor: INFERENCE_EXECUTOR.lock().unwrap_or_else(|e| e.into_inner()).clone(),
         })
@@ -448,7 +456,26 @@ impl DepthModel {
         &self.sha256
     }
 
+    /// How many faces the pipeline runs through the model at once: one per thread of the pool
+    /// (at most a cubemap's six) for a model of at most [`CONCURRENT_FACES_MAX_BYTES`], whose
+    /// intermediate tensors are small; one at a time for larger models, so that a big model's
+    /// activations are held once and the page's peak memory stays where it was. Each run is
+    /// independent (tract's plan is shared, its state is per run), so the answer is the same.
+    pub fn faces_at_once(&self) -> usize {
+        if self.file_bytes <= CONCURRENT_FACES_MAX_BYTES {
+            crate::par::threads().clamp(1, 6)
+        } else {
+            1
+        }
+    }
+
     fn run(&self, nchw: Vec<f32>) -> Result<TVec<TValue>, ModelError> {
+        self.run_with(nchw, false)
+    }
+
+    /// [`Self::run`]; `alone_on_its_thread`: the products stay on the calling thread (the faces
+    /// running side by side are then the parallelism, [`Self::predict_faces`]).
+    fn run_with(&self, nchw: Vec<f32>, alone_on_its_thread: bool) -> Result<TVec<TValue>, ModelError> {
         let [h, w] = self.input_hw;
         let name = &self.spec.name;
         let input = tract_ndarray::Array4::from_shape_vec((1, 3, h, w), nchw).map_err(|e| ModelError::Tract {
@@ -457,10 +484,13 @@ impl DepthModel {
             detail: e.to_string(),
         })?;
         let run = || self.plan.run(tvec!(Tensor::from(input).into()));
+        use tract_linalg::multithread::{multithread_tract_scope, Executor};
         #[cfg(not(target_arch = "wasm32"))]
-        let outputs = tract_linalg::multithread::multithread_tract_scope(self.executor.clone(), run);
+        let executor = if alone_on_its_thread { Executor::SingleThread } else { self.executor.clone() };
+        #[cfg(not(target_arch = "wasm32"))]
+        let outputs = multithread_tract_scope(executor, run);
         #[cfg(target_arch = "wasm32")]
-        let outputs = run();
+        let outputs = if alone_on_its_thread { multithread_tract_scope(Executor::SingleThread, run) } else { run() };
         outputs.map_err(tract_err(name, "running the model"))
     }
 
@@ -483,6 +513,25 @@ impl DepthModel {
 
     /// Runs the model on one colour face and returns its z-depth at face resolution.
     pub fn predict_face(&self, face_rgb: &Image<[f32; 3]>) -> Result<FaceDepth, ModelError> {
+        self.predict_face_with(face_rgb, false)
+    }
+
+    /// [`Self::predict_face`] of every face, up to [`Self::faces_at_once`] of them side by side,
+    /// each on one thread of the pool with its products on that thread; one result per face, in
+    /// order. The same bits as one face at a time (tract computes each output tile with the same
+    /// kernel on any thread).
+    pub fn predict_faces(&self, faces: &[Image<[f32; 3]>]) -> Vec<Result<FaceDepth, ModelError>> {
+        if faces.len() <= 1 || self.faces_at_once() <= 1 {
+            return faces.iter().map(|f| self.predict_face(f)).collect();
+        }
+        crate::par::map_range(faces.len(), |k| self.predict_face_with(&faces[k], true))
+    }
+
+    fn predict_face_with(
+        &self,
+        face_rgb: &Image<[f32; 3]>,
+        alone_on_its_thread: bool,
+    ) -> Result<FaceDepth, ModelError> {
         let [h, w] = self.input_hw;
         let s = &self.spec;
         let resized = resize_bilinear(face_rgb, w, h);
@@ -493,7 +542,7 @@ impl DepthModel {
                 data[c * h * w + k] = (px[src] * 255.0 * s.scale - s.mean[c]) / s.std[c];
             }
         }
-        let outputs = self.run(data)?;
+        let outputs = self.run_with(data, alone_on_its_thread)?;
         let depth_t = outputs.first().ok_or(ModelError::BadOutput { model: s.name.clone(), shape: vec![] })?;
         let (oh, ow, values) = depth_map(&s.name, depth_t)?;
         let total = values.len();
