@@ -81,12 +81,12 @@ pub async fn run_pipeline_with<S: Solver, P: ProgressSink + ?Sized>(
     for (v, faces) in face_rgb_views.iter().enumerate() {
         let mut depth = Vec::with_capacity(6);
         let mut normals = Vec::with_capacity(6);
-        // A small model's faces run side by side, one per thread (DepthModel::faces_at_once); each
-        // face is reported, in face order, once its group is done, and the first failing face
-        // (in face order) is the error.
+        // In the threaded wasm build a small model's faces run side by side, one per worker
+        // (DepthModel::faces_at_once); each face is reported, in face order, once its group is
+        // done, and the first failing face (in face order) is the error.
         let at_once = model.faces_at_once();
         for (group, group_faces) in faces.chunks(at_once).enumerate() {
-            let results = model.predict_faces(group_faces);
+            let results = model.predict_faces(group_faces, at_once > 1);
             for (k, p) in results.into_iter().enumerate() {
                 let index = group * at_once + k;
                 let p = p.map_err(|e| match e {

@@ -233,59 +233,50 @@ fn fastdepth_gives_the_same_bits_on_one_thread_and_on_pools() {
     }
 }
 
-/// The pipeline runs a small model's faces side by side (one per thread of the pool): each face
-/// must get the bits that predicting it alone gives, the progress must still count the faces one
-/// by one in face order, and a model too large for that must run one face at a time.
+/// Faces side by side (the threaded wasm build's inference, `DepthModel::faces_at_once`): each
+/// face must get the bits that predicting it alone gives, in face order; the budget must keep
+/// large inputs and large models to one face at a time; natively the pipeline runs one face at a
+/// time and still reports every face in order.
 #[test]
 fn faces_side_by_side_give_the_bits_of_one_face_at_a_time() {
+    use rpg360::model::{side_by_side_faces, CONCURRENT_FACES_MAX_BYTES};
     use rpg360::optim::{Method, RefineParams};
     use rpg360::progress::Stage;
     let bytes = fastdepth_bytes();
     let (fd_spec, sha) = resolve_spec(&bytes, &Manifest::bundled(), &ModelFacts::default()).unwrap();
     let fastdepth = DepthModel::load(&bytes, fd_spec, sha, 64).unwrap();
-    let threads = rayon::current_num_threads();
-    assert_eq!(fastdepth.faces_at_once(), threads.clamp(1, 6), "FastDepth is small enough to run faces side by side");
-    assert!(bytes.len() <= rpg360::model::CONCURRENT_FACES_MAX_BYTES);
-    let rgb = panorama("da2_a0.png");
-    let rgb = rpg360::optim::prepare::downsample_rgb(&rgb, 256, 128);
+    let faces = faces_from_erp_colour(&panorama("da2_a0.png"), 64).unwrap();
+    let bits = |v: &[f32]| v.iter().map(|d| d.to_bits()).collect::<Vec<_>>();
+    let side = fastdepth.predict_faces(&faces, true);
+    let alone = fastdepth.predict_faces(&faces, false);
+    assert_eq!((side.len(), alone.len()), (6, 6));
+    for (c, (s, a)) in side.into_iter().zip(alone).enumerate() {
+        let (s, a) = (s.unwrap().z_depth.pixels, a.unwrap().z_depth.pixels);
+        assert_eq!(bits(&s), bits(&a), "face {c} changed when run beside others");
+        assert_eq!(bits(&a), bits(&fastdepth.predict_face(&faces[c]).unwrap().z_depth.pixels));
+    }
+
+    // The budget: two 256² faces (FastDepth at 1024×512), none beyond the threads or six, one
+    // for a 384² input (a camera-size panorama at the default working size) or a large file.
+    let small = 6 << 20;
+    assert_eq!(side_by_side_faces([256, 256], small, 2), 2);
+    assert_eq!(side_by_side_faces([256, 256], small, 16), 2);
+    assert_eq!(side_by_side_faces([224, 224], small, 16), 2);
+    assert_eq!(side_by_side_faces([128, 128], small, 16), 6);
+    assert_eq!(side_by_side_faces([128, 128], small, 3), 3);
+    assert_eq!(side_by_side_faces([256, 256], small, 1), 1);
+    assert_eq!(side_by_side_faces([384, 384], small, 16), 1);
+    assert_eq!(side_by_side_faces([256, 256], CONCURRENT_FACES_MAX_BYTES + 1, 16), 1);
+    assert_eq!(fastdepth.faces_at_once(), 1, "natively tract splits a face's products itself");
+
+    // The pipeline (natively one face at a time) reports the faces in order.
+    let rgb = rpg360::optim::prepare::downsample_rgb(&panorama("da2_a0.png"), 256, 128);
     let mut done = Vec::new();
-    let out = rpg360::pipeline::run_pipeline(&rgb, &fastdepth, 64, Method::Seam, &RefineParams::default(), &mut |s| {
+    rpg360::pipeline::run_pipeline(&rgb, &fastdepth, 64, Method::Seam, &RefineParams::default(), &mut |s| {
         if let Stage::Inference { done: d, .. } = s {
             done.push(d)
         }
     })
     .unwrap();
     assert_eq!(done, (0..=6).collect::<Vec<_>>(), "inference progress in face order");
-    let faces = faces_from_erp_colour(&rgb, 64).unwrap();
-    for (c, face) in faces.iter().enumerate() {
-        let alone = fastdepth.predict_face(face).unwrap().z_depth.pixels;
-        let bits = |v: &[f32]| v.iter().map(|d| d.to_bits()).collect::<Vec<_>>();
-        assert_eq!(bits(&out.faces.z_depth_m[c].pixels), bits(&alone), "face {c} changed when run beside others");
-    }
-
-    // Over the limit (a mean of the channels, carrying an unused initializer of 33 MB): one face
-    // at a time.
-    let keep =
-        AttributeProto { name: "keepdims".into(), r#type: AttributeType::Int as i32, i: 1, ..Default::default() };
-    let axes =
-        AttributeProto { name: "axes".into(), r#type: AttributeType::Ints as i32, ints: vec![1], ..Default::default() };
-    let mut big = model(
-        vec![node("ReduceMean", &["x"], &["y"], vec![keep, axes])],
-        value_info("x", &[1, 3, 16, 16]),
-        value_info("y", &[1, 1, 16, 16]),
-        11,
-    );
-    let floats = (33 << 20) / 4;
-    big.graph.as_mut().unwrap().initializer.push(tract_onnx::pb::TensorProto {
-        name: "unused".into(),
-        dims: vec![floats as i64],
-        data_type: tract_onnx::pb::tensor_proto::DataType::Float as i32,
-        raw_data: vec![0; 4 * floats],
-        ..Default::default()
-    });
-    let big_bytes = big.encode_to_vec();
-    assert!(big_bytes.len() > rpg360::model::CONCURRENT_FACES_MAX_BYTES);
-    let m = DepthModel::load(&big_bytes, spec(OutputMeaning::MetricDepth), "x".into(), 16).unwrap();
-    assert_eq!(m.faces_at_once(), 1, "a large model must run one face at a time");
-    assert!(m.predict_face(&face(16)).is_ok());
 }

@@ -321,10 +321,28 @@ impl std::fmt::Debug for DepthModel {
     }
 }
 
-/// The largest ONNX file whose faces [`DepthModel::faces_at_once`] runs side by side: FastDepth
-/// (5.8 MB) and models of its class, whose per-run activations are tens of MB. Depth Anything V2
-/// Small (99 MB), MiDaS and Metric3D run one face at a time.
+/// The largest ONNX file whose faces may run side by side ([`side_by_side_faces`]): FastDepth
+/// (5.8 MB) and models of its class. Depth Anything V2 Small (99 MB), MiDaS and Metric3D run one
+/// face at a time.
 pub const CONCURRENT_FACES_MAX_BYTES: usize = 32 << 20;
+
+/// The model input pixels that faces side by side may have in flight together: two 256² faces
+/// (FastDepth at the 1024×512 working size). A second face in flight cost 78 MB of peak RSS
+/// natively at 256² (345 → 423 MB) and 196 MB at 384² (a 5.7K panorama at the default working
+/// size: 704 → 900 MB), so larger inputs run one face at a time.
+pub const SIDE_BY_SIDE_INPUT_PIXELS: usize = 2 * 256 * 256;
+
+/// How many faces of a model with input `input_hw` and an ONNX file of `file_bytes` may run side
+/// by side on `threads` threads: at most one per thread and six, within
+/// [`SIDE_BY_SIDE_INPUT_PIXELS`] and [`CONCURRENT_FACES_MAX_BYTES`]; 1 when the budget holds one
+/// face only.
+pub fn side_by_side_faces(input_hw: [usize; 2], file_bytes: usize, threads: usize) -> usize {
+    if file_bytes > CONCURRENT_FACES_MAX_BYTES {
+        return 1;
+    }
+    let pixels = (input_hw[0] * input_hw[1]).max(1);
+    (SIDE_BY_SIDE_INPUT_PIXELS / pixels).clamp(1, threads.clamp(1, 6))
+}
 
 /// One face's prediction.
 #[derive(Clone, Debug)]
@@ -456,14 +474,15 @@ impl DepthModel {
         &self.sha256
     }
 
-    /// How many faces the pipeline runs through the model at once: one per thread of the pool
-    /// (at most a cubemap's six) for a model of at most [`CONCURRENT_FACES_MAX_BYTES`], whose
-    /// intermediate tensors are small; one at a time for larger models, so that a big model's
-    /// activations are held once and the page's peak memory stays where it was. Each run is
-    /// independent (tract's plan is shared, its state is per run), so the answer is the same.
+    /// How many faces the pipeline runs through the model at once. In the threaded wasm build,
+    /// [`side_by_side_faces`] on the worker pool: there tract splits a product over the workers
+    /// only above 64 panels and each split costs ~50 µs, so faces side by side (each with its
+    /// products on one worker) took the page's FastDepth stage from 0.75 to 0.535 s at 1024×512.
+    /// Natively one: tract's own split already halves a face's time on two threads, and a face
+    /// side by side gained nothing measurable for its memory (see [`SIDE_BY_SIDE_INPUT_PIXELS`]).
     pub fn faces_at_once(&self) -> usize {
-        if self.file_bytes <= CONCURRENT_FACES_MAX_BYTES {
-            crate::par::threads().clamp(1, 6)
+        if cfg!(all(target_arch = "wasm32", feature = "threads")) {
+            side_by_side_faces(self.input_hw, self.file_bytes, crate::par::threads())
         } else {
             1
         }
@@ -516,12 +535,12 @@ impl DepthModel {
         self.predict_face_with(face_rgb, false)
     }
 
-    /// [`Self::predict_face`] of every face, up to [`Self::faces_at_once`] of them side by side,
-    /// each on one thread of the pool with its products on that thread; one result per face, in
-    /// order. The same bits as one face at a time (tract computes each output tile with the same
-    /// kernel on any thread).
-    pub fn predict_faces(&self, faces: &[Image<[f32; 3]>]) -> Vec<Result<FaceDepth, ModelError>> {
-        if faces.len() <= 1 || self.faces_at_once() <= 1 {
+    /// [`Self::predict_face`] of every face: side by side when `side_by_side` (each on one
+    /// thread of the pool with its products on that thread), else one after another. One result
+    /// per face, in order, and the same bits either way (tract computes each output tile with the
+    /// same kernel on any thread). The pipeline passes groups of [`Self::faces_at_once`] faces.
+    pub fn predict_faces(&self, faces: &[Image<[f32; 3]>], side_by_side: bool) -> Vec<Result<FaceDepth, ModelError>> {
+        if !side_by_side || faces.len() <= 1 {
             return faces.iter().map(|f| self.predict_face(f)).collect();
         }
         crate::par::map_range(faces.len(), |k| self.predict_face_with(&faces[k], true))
