@@ -50,6 +50,16 @@ impl<T> Image<T> {
         Self { width, height, pixels }
     }
 
+    /// [`Image::from_fn`] with the pixels computed in parallel (`crate::par`; serially in the
+    /// plain wasm build): the same image, as `f` sees one pixel at a time.
+    pub fn from_fn_par(width: usize, height: usize, f: impl Fn(usize, usize) -> T + Sync + Send) -> Self
+    where
+        T: Send,
+    {
+        let pixels = crate::par::map_range(width * height, |k| f(k % width, k / width));
+        Self { width, height, pixels }
+    }
+
     /// The pixel at (x, y). Panics when out of range, like slice indexing.
     #[inline]
     pub fn at(&self, x: usize, y: usize) -> &T {

@@ -92,13 +92,11 @@ pub fn faces_from_erp_colour_in_view(
     let grid = check_erp(erp)?;
     let cam = CubeFace::new(face_size)?;
     Ok(Face::ALL.map(|face| {
-        let pixels = crate::par::map_range(face_size * face_size, |k| {
-            let (i, j) = (k % face_size, k / face_size);
+        Image::from_fn_par(face_size, face_size, |i, j| {
             let dir = view.dir_from_face_pixel(&cam, face, i, j);
             let (x, y) = super::erp_xy_from_dir(dir, grid.width(), grid.height());
             sample_erp_bilinear(erp, x, y)
-        });
-        Image { width: face_size, height: face_size, pixels }
+        })
     }))
 }
 
@@ -240,15 +238,16 @@ impl ErpFaceMap {
     /// (NaN, ≤ 0 and ∞ are carried through unchanged for the caller's mask).
     pub fn radial_depth_from_faces(&self, z_depth: &FaceSet<f32>) -> Result<Image<f32>, GeometryError> {
         self.check(z_depth)?;
-        let pixels = crate::par::map_range(self.grid.len(), |k| {
+        let w = self.grid.width();
+        Ok(Image::from_fn_par(w, self.grid.height(), |u, v| {
+            let k = v * w + u;
             let z = z_depth[self.face_index[k] as usize].pixels[self.face_pixel[k] as usize];
             if z.is_finite() && z > 0.0 {
                 z * self.rho[k]
             } else {
                 z
             }
-        });
-        Ok(Image { width: self.grid.width(), height: self.grid.height(), pixels })
+        }))
     }
 
     /// Face-camera normals (x right, y down, z forward) → unit world normals pointing toward the
@@ -256,14 +255,15 @@ impl ErpFaceMap {
     pub fn normals_from_faces(&self, normals_cam: &FaceSet<Vec3>) -> Result<Image<Vec3>, GeometryError> {
         self.check(normals_cam)?;
         let (w, rays) = (self.grid.width(), self.grid.rays());
-        let pixels = crate::par::map_range(self.grid.len(), |k| {
+        Ok(Image::from_fn_par(w, self.grid.height(), |u, v| {
+            let k = v * w + u;
             let c = self.face_index[k] as usize;
             let n_cam = normals_cam[c].pixels[self.face_pixel[k] as usize];
             let n = self.view.world_from_cam(Face::ALL[c]) * n_cam;
             let len = n.length();
             if len.is_finite() && len > 1e-12 {
                 let n = n / len;
-                if n.dot(rays.dir(k % w, k / w)) > 0.0 {
+                if n.dot(rays.dir(u, v)) > 0.0 {
                     -n
                 } else {
                     n
@@ -271,8 +271,7 @@ impl ErpFaceMap {
             } else {
                 Vec3::ZERO
             }
-        });
-        Ok(Image { width: self.grid.width(), height: self.grid.height(), pixels })
+        }))
     }
 
     /// Merges face depth (and normals, if given) onto the ERP grid.

@@ -46,11 +46,10 @@ pub struct Reverse {
 
 /// Grey level of linear RGB in [0, 1].
 pub fn grey(rgb: &Image<[f32; 3]>) -> Image<f32> {
-    let pixels = par::map_range(rgb.pixels.len(), |k| {
-        let c = rgb.pixels[k];
+    Image::from_fn_par(rgb.width, rgb.height, |x, y| {
+        let c = rgb.at(x, y);
         0.299 * c[0] + 0.587 * c[1] + 0.114 * c[2]
-    });
-    Image { width: rgb.width, height: rgb.height, pixels }
+    })
 }
 
 /// Geometry that the edge weights may also respect: the aligned input depth and normals.

@@ -89,8 +89,7 @@ pub fn downsample_rgb(img: &Image<[f32; 3]>, width: usize, height: usize) -> Ima
         return img.clone();
     }
     let (sx, sy) = (img.width as f64 / width as f64, img.height as f64 / height as f64);
-    let pixels = par::map_range(width * height, |k| {
-        let (u, v) = (k % width, k / width);
+    Image::from_fn_par(width, height, |u, v| {
         let (x0, x1) = ((u as f64 * sx).floor() as usize, (((u + 1) as f64 * sx).ceil() as usize).min(img.width));
         let (y0, y1) = ((v as f64 * sy).floor() as usize, (((v + 1) as f64 * sy).ceil() as usize).min(img.height));
         let mut acc = [0.0f32; 3];
@@ -105,8 +104,7 @@ pub fn downsample_rgb(img: &Image<[f32; 3]>, width: usize, height: usize) -> Ima
             }
         }
         acc.map(|a| a / n)
-    });
-    Image { width, height, pixels }
+    })
 }
 
 /// Fills invalid depth from valid 4-neighbours (repeated), then with the median of valid depth.
