@@ -21,7 +21,8 @@ pub(super) struct PairBlock {
     lo: [u32; 4],
     /// The high pixel's.
     hi: [u32; 4],
-    /// The weights (low | high), then w·e once the point-to-plane loop has run.
+    /// The weights (low | high, written by the first loop), then w·e once the point-to-plane
+    /// loop has run.
     w: __m256,
     /// The normal term's share for each edge's neighbour, ∂h/∂n̂_j·α·w (low | high), lane l of
     /// the block as the l-th vector.
@@ -131,20 +132,29 @@ pub(super) unsafe fn pair_edges(
     let (nbr_a, nbr_b) = nbr.split_at(k);
     let (weight_a, weight_b) = weight.split_at(k);
     let whole = k / 4;
-    let lanes =
-        nbr_a.chunks_exact(4).zip(nbr_b.chunks_exact(4)).zip(weight_a.chunks_exact(4).zip(weight_b.chunks_exact(4)));
-    for (b, ((ja, jb), (wa, wb))) in blocks.iter_mut().zip(lanes) {
+    for (b, (ja, jb)) in blocks.iter_mut().zip(nbr_a.chunks_exact(4).zip(nbr_b.chunks_exact(4))) {
         let (ja, jb): (&[u32; 4], &[u32; 4]) = (ja.try_into().expect("fours"), jb.try_into().expect("fours"));
         b.lo = ja.map(off);
         b.hi = jb.map(off);
-        b.w = _mm256_set_m128(_mm_loadu_ps(wb.as_ptr()), _mm_loadu_ps(wa.as_ptr()));
     }
+    let mut last_w = _mm256_setzero_ps();
     if k % 4 != 0 {
         let (ja, wa) = padded(&nbr_a[4 * whole..], &weight_a[4 * whole..], own_lo, off);
         let (jb, wb) = padded(&nbr_b[4 * whole..], &weight_b[4 * whole..], own_hi, off);
         let b = &mut blocks[whole];
-        (b.lo, b.hi, b.w) = (ja, jb, _mm256_set_m128(wb, wa));
+        (b.lo, b.hi) = (ja, jb);
+        last_w = _mm256_set_m128(wb, wa);
     }
+    // Block b's weights (low | high), read from the graph by the first loop and kept in a
+    // register there (the padded block's from `last_w`). Written into the block here as two
+    // 128-bit halves and read back there as one 256-bit load, the load could not take its
+    // value from the two stores still in flight (on AMD Zen a forwarded load must lie within
+    // one store) and waited for them to reach the cache: one evaluation at 256×128 took 1.41 ms
+    // instead of 1.61–2.27 (benches/solver_passes, alternating runs).
+    let block_w = |b: usize| match (weight_a.get(4 * b..4 * b + 4), weight_b.get(4 * b..4 * b + 4)) {
+        (Some(wa), Some(wb)) => _mm256_set_m128(_mm_loadu_ps(wb.as_ptr()), _mm_loadu_ps(wa.as_ptr())),
+        _ => last_w,
+    };
     let node_bytes = node.as_ptr().cast::<u8>();
     let acc_bytes = acc.as_mut_ptr().cast::<u8>();
     // SAFETY (all three): every offset is that of a pixel in `acc` (the caller's contract),
@@ -166,20 +176,22 @@ pub(super) unsafe fn pair_edges(
     let (eps_n, alpha_v) = (splat(EPS_NORMAL), splat(alpha));
     let mut smooth = _mm256_setzero_ps();
     let mut gs = [_mm256_setzero_ps(); 3];
-    for b in blocks.iter_mut() {
+    for (blk, b) in blocks.iter_mut().enumerate() {
         let (j, h) = (b.lo, b.hi);
+        let w = block_w(blk);
         let [mx, my, mz] =
             transpose(pair(j[0], h[0], NHAT), pair(j[1], h[1], NHAT), pair(j[2], h[2], NHAT), pair(j[3], h[3], NHAT));
         let (ex, ey, ez) = (_mm256_sub_ps(nx, mx), _mm256_sub_ps(ny, my), _mm256_sub_ps(nz, mz));
         let sq = _mm256_add_ps(_mm256_add_ps(_mm256_mul_ps(ex, ex), _mm256_mul_ps(ey, ey)), _mm256_mul_ps(ez, ez));
         let h = _mm256_sqrt_ps(_mm256_add_ps(sq, eps_n));
-        let f = _mm256_div_ps(b.w, h);
-        smooth = _mm256_add_ps(smooth, _mm256_mul_ps(b.w, h));
+        let f = _mm256_div_ps(w, h);
+        smooth = _mm256_add_ps(smooth, _mm256_mul_ps(w, h));
         gs[0] = _mm256_add_ps(gs[0], _mm256_mul_ps(ex, f));
         gs[1] = _mm256_add_ps(gs[1], _mm256_mul_ps(ey, f));
         gs[2] = _mm256_add_ps(gs[2], _mm256_mul_ps(ez, f));
         let af = _mm256_mul_ps(f, alpha_v);
         b.to_nhat = untranspose(_mm256_mul_ps(ex, af), _mm256_mul_ps(ey, af), _mm256_mul_ps(ez, af));
+        b.w = w;
     }
     // e_ij = w_ij n̂_i·(P_i − P_j): Σ e², Σ e w, and Σ e w (P_i − P_j); e w kept for the scatter.
     let pi = pair(own_lo, own_hi, POINT);
