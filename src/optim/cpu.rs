@@ -150,14 +150,13 @@ impl PixelAdam {
         }
     }
 
+    /// The step of one pixel's x = (D, n) with g = (∂L/∂D, ∂L/∂n); returns the new (D, n).
     #[inline(always)]
-    fn step(&self, d: &mut f32, nrm: &mut Vec3, [m, v]: &mut [Vec4; 2], gd: f32, gn: Vec3) {
-        let g = Vec4::new(gd, gn.x, gn.y, gn.z);
+    fn step(&self, x: Vec4, [m, v]: &mut [Vec4; 2], g: Vec4) -> Vec4 {
         *m = self.b1 * *m + self.one_b1 * g;
         *v = self.b2 * *v + self.one_b2 * g * g;
-        let x = Vec4::new(*d, nrm.x, nrm.y, nrm.z) - self.lr * (*m / self.c1) / (lanes::sqrt(*v / self.c2) + self.eps);
-        *d = x.x.clamp(self.lo, self.hi);
-        *nrm = Vec3::new(x.y, x.z, x.w);
+        let x = x - self.lr * (*m / self.c1) / (lanes::sqrt(*v / self.c2) + self.eps);
+        x.with_x(x.x.clamp(self.lo, self.hi))
     }
 }
 
@@ -257,7 +256,7 @@ impl LevelKernels for CpuKernels<'_> {
                     &v.scales,
                     params,
                     &mut v.grad,
-                    |d, nrm, mv, gd, gn| adam.step(d, nrm, mv, gd, gn),
+                    |x, mv, g| adam.step(x, mv, g),
                 );
                 losses.push(parts);
                 if !parts.total.is_finite() {

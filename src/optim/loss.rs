@@ -556,7 +556,8 @@ fn lanes_of(v: &[Vec3]) -> [Vec4; 3] {
 /// operations in its order (the dot products as glam sums them, (x + y) + z; f32::max and
 /// sign() as selects: a lane max would propagate NaN in wasm, where f32::max does not), so each
 /// pixel gets pixel_end's bits. The reductions stay scalar, in
-/// pixel order per slot. The accumulators are read and cleared.
+/// pixel order per slot. The accumulators are read and cleared. Returns each pixel's
+/// (∂L/∂D, ∂L/∂n) as one vector, in registers (transposed from the lanes).
 #[inline(always)]
 #[allow(clippy::too_many_arguments)]
 fn pixel_ends4(
@@ -570,7 +571,7 @@ fn pixel_ends4(
     scale: &[f32; 6],
     k: EndScales,
     sums: &mut [f64; partial::LEN],
-) -> [(f32, Vec3); 4] {
+) -> [Vec4; 4] {
     let acc: [Acc; 4] = std::array::from_fn(|t| std::mem::take(&mut acc[t]));
     let [apx, apy, apz] = lanes::transpose(acc[0].point, acc[1].point, acc[2].point, acc[3].point);
     let [anx, any, anz] = lanes::transpose(acc[0].nhat, acc[1].nhat, acc[2].nhat, acc[3].nhat);
@@ -618,24 +619,25 @@ fn pixel_ends4(
     let len = Vec4::select(length.cmpgt(eps), length, eps);
     let dot = (nqx * gn[0] + nqy * gn[1]) + nqz * gn[2];
     let [ox, oy, oz] = [(gn[0] - nqx * dot) / len, (gn[1] - nqy * dot) / len, (gn[2] - nqz * dot) / len];
-    let (gd, ox, oy, oz) = (gd.to_array(), ox.to_array(), oy.to_array(), oz.to_array());
-    std::array::from_fn(|t| (gd[t], Vec3::new(ox[t], oy[t], oz[t])))
+    lanes::transpose4(gd, ox, oy, oz)
 }
 
 /// [`Node::new`] of four pixels, lanes = pixels, with its bits: n̂ = n · (1/‖n‖) where that
-/// reciprocal is finite and positive (glam's normalize_or), else −S; P = S·D.
+/// reciprocal is finite and positive (glam's normalize_or), else −S; P = S·D. `x` holds each
+/// pixel's (D, n) as one vector, as the step returns it: transposed here in registers, not
+/// read back from the depth and normal just written (four 4-byte stores read as one 16-byte
+/// load cannot be forwarded, and the load would wait for the stores to reach the cache).
 #[inline(always)]
-fn nodes4(dirs: &[Vec3], depth: &[f32], normal: &[Vec3], out: &mut [Node]) {
+fn nodes4(dirs: &[Vec3], x: &[Vec4], out: &mut [Node]) {
     let [sx, sy, sz] = lanes_of(dirs);
-    let [nx, ny, nz] = lanes_of(normal);
+    let [d, nx, ny, nz] = lanes::transpose4(x[0], x[1], x[2], x[3]);
     let rcp = Vec4::ONE / lanes::sqrt((nx * nx + ny * ny) + nz * nz);
     let ok = rcp.cmpgt(Vec4::ZERO) & rcp.cmplt(Vec4::INFINITY);
-    let pick = |n: Vec4, s: Vec4| Vec4::select(ok, n * rcp, -s).to_array();
-    let (hx, hy, hz) = (pick(nx, sx), pick(ny, sy), pick(nz, sz));
-    let d = Vec4::from_slice(depth);
-    let (px, py, pz) = ((sx * d).to_array(), (sy * d).to_array(), (sz * d).to_array());
+    let pick = |n: Vec4, s: Vec4| Vec4::select(ok, n * rcp, -s);
+    let nhat = lanes::untranspose(pick(nx, sx), pick(ny, sy), pick(nz, sz));
+    let point = lanes::untranspose(sx * d, sy * d, sz * d);
     for (t, o) in out.iter_mut().enumerate() {
-        *o = Node { nhat: Vec3A::new(hx[t], hy[t], hz[t]), point: Vec3A::new(px[t], py[t], pz[t]) };
+        *o = Node { nhat: nhat[t], point: point[t] };
     }
 }
 
@@ -708,8 +710,8 @@ fn finish(
 }
 
 /// One evaluation and, in the same pass over the pixels, each pixel's optimiser step: `step`
-/// gets pixel q's depth, normal and optimiser state with ∂L/∂D and ∂L/∂n, and updates them
-/// (the per-pixel gradient is never stored). n̂ and P of the updated variables are written for
+/// gets pixel q's (D, n) as one vector, its optimiser state and (∂L/∂D, ∂L/∂n) as one vector,
+/// updates the state and returns the new (D, n) (the per-pixel gradient is never stored). n̂ and P of the updated variables are written for
 /// the next evaluation. Returns the loss at the variables before the step; ∂L/∂λ is in
 /// `grad.scale`. The same arithmetic as [`loss_and_gradient_loaded`] followed by the step.
 #[allow(clippy::too_many_arguments)]
@@ -722,7 +724,7 @@ pub(crate) fn loss_and_step<M: Send>(
     scale: &[f32; 6],
     p: &RefineParams,
     grad: &mut Gradient,
-    step: impl Fn(&mut f32, &mut Vec3, &mut M, f32, Vec3) + Sync + Send,
+    step: impl Fn(Vec4, &mut M, Vec4) -> Vec4 + Sync + Send,
 ) -> LossParts {
     // One choice of loop for both passes: the AVX step where the edge pass runs on AVX.
     let kernel = EdgeKernel::detect();
@@ -774,7 +776,7 @@ impl StepChunk<'_> {
         ms: &mut [M],
         nodes: &mut [Node],
         accs: &mut [Acc],
-        step: &impl Fn(&mut f32, &mut Vec3, &mut M, f32, Vec3),
+        step: &impl Fn(Vec4, &mut M, Vec4) -> Vec4,
     ) -> [f64; partial::LEN] {
         let StepChunk { level, first: base, planar, scale, k } = *self;
         let dirs = &level.dirs;
@@ -792,13 +794,15 @@ impl StepChunk<'_> {
             .zip(accs.chunks_mut(STEP_GROUP));
         for (group, ((((ds, ns), ms), nodes), accs)) in groups.enumerate() {
             let first = base + group * STEP_GROUP;
-            let mut grads = [(0.0f32, Vec3::ZERO); STEP_GROUP];
+            // Each pixel's gradient and then its new (D, n) as one vector per pixel, handed on
+            // in registers (or same-size spills) from one phase to the next.
+            let mut grads = [Vec4::ZERO; STEP_GROUP];
             // Whole quads as lanes (pixel_ends4: pixel_end's bits), a last partial quad pixel
             // by pixel.
             let quads = ds.len() / 4;
             for t in 0..quads {
                 let at = 4 * t;
-                let ends = pixel_ends4(
+                grads[at..at + 4].copy_from_slice(&pixel_ends4(
                     level,
                     first + at,
                     &ds[at..at + 4],
@@ -809,19 +813,23 @@ impl StepChunk<'_> {
                     scale,
                     k,
                     &mut sums,
-                );
-                grads[at..at + 4].copy_from_slice(&ends);
+                ));
             }
             for t in 4 * quads..ds.len() {
                 let (q, acc) = (first + t, std::mem::take(&mut accs[t]));
-                grads[t] = pixel_end(level, q, ds[t], ns[t], nodes[t].nhat, acc, planar[q], scale, k, &mut sums);
+                let (gd, gn) = pixel_end(level, q, ds[t], ns[t], nodes[t].nhat, acc, planar[q], scale, k, &mut sums);
+                grads[t] = Vec4::new(gd, gn.x, gn.y, gn.z);
             }
-            for (((d, nrm), m), &(gd, gn)) in ds.iter_mut().zip(ns.iter_mut()).zip(ms.iter_mut()).zip(&grads) {
-                step(d, nrm, m, gd, gn);
+            let mut stepped = [Vec4::ZERO; STEP_GROUP];
+            for (t, (((d, nrm), m), &g)) in ds.iter_mut().zip(ns.iter_mut()).zip(ms.iter_mut()).zip(&grads).enumerate()
+            {
+                let x = step(Vec4::new(*d, nrm.x, nrm.y, nrm.z), m, g);
+                (*d, *nrm) = (x.x, Vec3::new(x.y, x.z, x.w));
+                stepped[t] = x;
             }
             for t in 0..quads {
                 let at = 4 * t;
-                nodes4(&dirs[first + at..first + at + 4], &ds[at..at + 4], &ns[at..at + 4], &mut nodes[at..at + 4]);
+                nodes4(&dirs[first + at..first + at + 4], &stepped[at..at + 4], &mut nodes[at..at + 4]);
             }
             for t in 4 * quads..ds.len() {
                 nodes[t] = Node::new(dirs[first + t], ds[t], ns[t]);
@@ -844,7 +852,7 @@ impl StepChunk<'_> {
         ms: &mut [M],
         nodes: &mut [Node],
         accs: &mut [Acc],
-        step: &impl Fn(&mut f32, &mut Vec3, &mut M, f32, Vec3),
+        step: &impl Fn(Vec4, &mut M, Vec4) -> Vec4,
     ) -> [f64; partial::LEN] {
         self.run(ds, ns, ms, nodes, accs, step)
     }
@@ -953,10 +961,9 @@ mod tests {
         fused.load(&level, &depth, &normal);
         let (mut d, mut nr) = (depth.clone(), normal.clone());
         let mut seen = vec![(0.0f32, Vec3::ZERO); n];
-        let step = |d: &mut f32, nrm: &mut Vec3, s: &mut (f32, Vec3), gd: f32, gn: Vec3| {
-            *s = (gd, gn);
-            *d *= 1.01;
-            *nrm += Vec3::X * 0.1;
+        let step = |x: Vec4, s: &mut (f32, Vec3), g: Vec4| {
+            *s = (g.x, Vec3::new(g.y, g.z, g.w));
+            Vec4::new(x.x * 1.01, x.y + 0.1, x.z, x.w)
         };
         let fused_parts = loss_and_step(&level, &graph, &mut d, &mut nr, &mut seen, &scale, &params, &mut fused, step);
         assert_eq!(fused_parts, parts);
