@@ -257,6 +257,9 @@ impl Graph {
                 exps.clear();
                 exps.extend(best.iter().map(|&c| (log_w(c) - max).exp()));
                 let sum: f32 = exps.iter().sum();
+                // The stored neighbours' smallest and largest index: rows grow with the index,
+                // so the farthest row is one of theirs (two divisions a pixel instead of K).
+                let (mut j_lo, mut j_hi) = (u32::MAX, 0u32);
                 for (s, (nb, wt)) in nbr_slots.iter_mut().zip(weight_slots.iter_mut()).enumerate() {
                     (*nb, *wt) = match (best.get(s), exps.get(s).map(|&ev| ev / sum)) {
                         // A selected candidate whose weight underflows to 0 is no edge: it is
@@ -264,11 +267,16 @@ impl Graph {
                         // within the reach that the edge pass sizes its bands by.
                         (Some(&c), Some(weight)) if weight > 0.0 => {
                             let j = c as u32;
-                            chunk_reach = chunk_reach.max((j as usize / w).abs_diff(v as usize));
+                            (j_lo, j_hi) = (j_lo.min(j), j_hi.max(j));
                             (j, weight)
                         }
                         _ => (i as u32, 0.0),
                     };
+                }
+                if j_lo <= j_hi {
+                    let row_of = |j: u32| j as usize / w;
+                    chunk_reach =
+                        chunk_reach.max(row_of(j_lo).abs_diff(v as usize)).max(row_of(j_hi).abs_diff(v as usize));
                 }
             }
             reach.fetch_max(chunk_reach, Ordering::Relaxed);
