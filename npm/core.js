@@ -692,6 +692,7 @@ function makeResult(out) {
       method: out.method,
       invalidFacePixels: out.invalidFacePixels,
       timings: out.timings(),
+      modelReused: out.modelReused,
     };
   } catch (e) {
     out.free();

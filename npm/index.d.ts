@@ -279,6 +279,11 @@ export interface DepthResult {
   /** face pixels the model gave no usable depth for (masked and filled) */
   readonly invalidFacePixels: number;
   readonly timings: Timings;
+  /**
+   * whether the run reused the model compiled by the run before it (the same file, meaning and
+   * face size): its `model` stage then only hashed the file; false for refineFaces
+   */
+  readonly modelReused: boolean;
   /** depth merged from the faces before alignment (computed on first access; needs the result not freed) */
   readonly mergedDepth: Float32Array<ArrayBuffer>;
   /** merged depth after seam alignment (lazy, like mergedDepth) */

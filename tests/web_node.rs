@@ -324,6 +324,64 @@ async fn estimate_depth_runs_the_whole_pipeline_and_reports_every_stage() {
     assert_eq!(s.iter().filter(|x| *x == "inference").count(), 13, "0 of 12, then each face");
 }
 
+/// Issue 14: the model the last run compiled is kept for the next run of the same file, meaning
+/// and face size, which then gets the same bits; another face size, another meaning
+/// (`faceKind`) or another file compiles anew, and a run that fails leaves the next one right.
+#[wasm_bindgen_test]
+async fn the_next_run_reuses_the_compiled_model_and_gets_the_same_bits() {
+    let model = fastdepth_bytes();
+    let erp = rpg360::RoomScene::random(5).render_erp(rpg360::ErpGrid::new(128, 64).unwrap());
+    let png = rpg360::io::encode_png_rgb(&erp.rgb).unwrap();
+    let options = |face: u32, kind: Option<&str>| {
+        let mut o = vec![
+            ("faceSize", face.into()),
+            ("views", 1.into()),
+            ("params", obj(&[("iterations", js_sys::Array::of3(&6.into(), &3.into(), &2.into()).into())])),
+        ];
+        if let Some(k) = kind {
+            o.push(("faceKind", k.into()));
+        }
+        obj(&o)
+    };
+    let run = |m: &[u8], o: JsValue| {
+        let (png, m) = (bytes(&png), bytes(m));
+        async move { estimate_depth(png, m, o, None).await.map_err(code_and_message) }
+    };
+    let bits = |d: Vec<f32>| d.into_iter().map(f32::to_bits).collect::<Vec<_>>();
+    // Another model first, whatever the tests before this one left compiled.
+    let other = families::FIXTURES[0].onnx;
+    assert!(!run(other, options(32, None)).await.unwrap().model_reused());
+    let first = run(&model, options(32, None)).await.unwrap();
+    assert!(!first.model_reused(), "another file was kept");
+    let again = run(&model, options(32, None)).await.unwrap();
+    assert!(again.model_reused(), "the same file, meaning and face size");
+    assert_eq!(bits(again.depth_m()), bits(first.depth_m()), "a reused model predicts what a new one does");
+    assert_eq!(bits(again.merged_depth_m()), bits(first.merged_depth_m()));
+    let wider = run(&model, options(48, None)).await.unwrap();
+    assert!(!wider.model_reused(), "another face size");
+    assert_eq!((wider.width(), wider.height()), (128, 64));
+    let relative = run(&model, options(48, Some("relative"))).await.unwrap();
+    assert!(!relative.model_reused(), "another meaning of the output");
+    let back = run(&model, options(48, None)).await.unwrap();
+    assert!(!back.model_reused(), "only the last model is kept");
+    assert_eq!(bits(back.depth_m()), bits(wider.depth_m()));
+    // A truncated file fails with a code; the next run is still right.
+    let (code, _) = run(&model[..model.len() / 2], options(48, None)).await.unwrap_err();
+    assert_eq!(code, "BAD_MODEL");
+    let after = run(&model, options(48, None)).await.unwrap();
+    assert_eq!(bits(after.depth_m()), bits(wider.depth_m()), "the run after a failed one");
+    let plain = rpg360::web::refine_faces_with(
+        bytes(&png),
+        (0..6).map(|_| js_sys::Float32Array::from(&vec![2.0f32; 32 * 32][..])).collect(),
+        None,
+        JsValue::UNDEFINED,
+        None,
+    )
+    .await
+    .unwrap();
+    assert!(!plain.model_reused(), "a run without a model");
+}
+
 #[wasm_bindgen_test]
 async fn estimate_depth_cancels_and_rejects_bad_input_with_codes() {
     let model = fastdepth_bytes();

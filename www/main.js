@@ -133,7 +133,7 @@ function finish(m) {
     min: s.min, median: s.median, max: s.max, mean: s.mean, validPixels: s.count,
     before: m.statsBefore ? { min: m.statsBefore.min, median: m.statsBefore.median, max: m.statsBefore.max } : null,
     timings: m.timings, elapsedMs, workerMs: m.workerMs, scalesAligned: m.scalesAligned, scalesFinal: m.scalesFinal,
-    invalidFacePixels: m.invalidFacePixels, runId: m.id, progress: seen,
+    invalidFacePixels: m.invalidFacePixels, modelReused: m.modelReused, runId: m.id, progress: seen,
   };
   store.emit('result', store.result);
   status.state = 'done';

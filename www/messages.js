@@ -30,7 +30,7 @@ export const LOAD_STAGE = 'load';
 
 /** What a result message carries (the depth statistics are computed in the worker). */
 export const RESULT_FIELDS = [
-  'id', 'width', 'height', 'inputWidth', 'inputHeight', 'backend', 'backendReason', 'method', 'invalidFacePixels', 'timings',
+  'id', 'width', 'height', 'inputWidth', 'inputHeight', 'backend', 'backendReason', 'method', 'invalidFacePixels', 'timings', 'modelReused',
   'scalesAligned', 'scalesFinal', 'viewerDepthRange', 'workerMs', 'stats', 'statsBefore', 'files', 'modelSha256',
   'depth', 'merged', 'aligned', 'normals', 'confidence', 'rgba',
 ];

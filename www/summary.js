@@ -18,7 +18,7 @@ export function setupSummary(store) {
       (m.invalidFacePixels ? `; ${m.invalidFacePixels} face pixels had no usable depth and were filled` : '');
     const rows = [];
     const t = m.timings;
-    if (t) for (const k of ['decode', 'model', 'split', 'inference', 'prepare', 'align', 'solve', 'total']) if (k in t) rows.push([k, `${(t[k] * 1000).toFixed(0)} ms`]);
+    if (t) for (const k of ['decode', 'model', 'split', 'inference', 'prepare', 'align', 'solve', 'total']) if (k in t) rows.push([k, `${(t[k] * 1000).toFixed(0)} ms${k === 'model' && m.modelReused ? ' (compiled by the run before)' : ''}`]);
     rows.push(['page: input → result', `${m.elapsedMs.toFixed(0)} ms`]);
     timings.replaceChildren(...rows.map(([k, v]) => {
       const tr = document.createElement('tr');

@@ -122,6 +122,7 @@ async function run({ id, image, model, options, exports }, controller) {
       method: r.method,
       invalidFacePixels: r.invalidFacePixels,
       timings: { ...r.timings },
+      modelReused: r.modelReused,
       scalesAligned: r.scales.aligned,
       scalesFinal: r.scales.final,
       viewerDepthRange: r.viewerDepthRange,

@@ -246,7 +246,8 @@ pub async fn estimate_depth(
     if let Some(kind) = opts.face_kind {
         spec.meaning = kind.into();
     }
-    let depth_model = crate::model::DepthModel::load(&model_bytes, spec, sha, face_size).map_err(lib_err)?;
+    let (depth_model, model_reused) =
+        super::compiled::compiled_model(&model_bytes, spec, sha, face_size).map_err(lib_err)?;
     drop(model_bytes);
     let backend = open_backend(opts.method, opts.backend).await?;
     let out = crate::pipeline::run_pipeline_with(
@@ -267,7 +268,9 @@ pub async fn estimate_depth(
         }
     };
     let _ = sink.report(Stage::Done).await;
-    Ok(output_of(out.refined, pano, sink.finish()))
+    let mut output = output_of(out.refined, pano, sink.finish());
+    output.model_reused = model_reused;
+    Ok(output)
 }
 
 /// Bring-your-own per-face predictions (docs/wasm-api.md).

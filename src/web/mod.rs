@@ -13,6 +13,7 @@ use crate::optim::{refine, FacePredictions, Method, RefineParams};
 use crate::synth::RoomScene;
 
 mod alloc;
+mod compiled;
 mod errors;
 mod estimate;
 #[cfg(feature = "threads")]
@@ -262,6 +263,8 @@ pub struct RefineOutput {
     face_index: Vec<u8>,
     timings: Vec<(&'static str, f64)>,
     levels: Vec<crate::optim::LevelLog>,
+    /// The run used the model the run before it compiled (`compiled`); false without a model.
+    model_reused: bool,
 }
 
 impl std::fmt::Debug for RefineOutput {
@@ -349,7 +352,14 @@ impl RefineOutput {
     pub fn invalid_face_pixels(&self) -> usize {
         self.invalid_face_pixels
     }
-    /// Seconds per stage: `{ decode, split, inference, prepare, align, solve, total }`.
+    /// Whether the run reused the model that the run before it compiled from the same file,
+    /// meaning and face size (then its `model` stage took only the file's sha256); false for a
+    /// run without a model (`refineFacesWith`, `refineFaces`).
+    #[wasm_bindgen(getter, js_name = modelReused)]
+    pub fn model_reused(&self) -> bool {
+        self.model_reused
+    }
+    /// Seconds per stage: `{ decode, model, split, inference, prepare, align, solve, total }`.
     pub fn timings(&self) -> JsValue {
         let obj = js_sys::Object::new();
         for (k, v) in &self.timings {
@@ -438,6 +448,7 @@ fn output_of(r: crate::optim::RefineResult, pano: Panorama, timings: Vec<(&'stat
         face_index: r.face_index.pixels,
         levels: r.levels,
         timings,
+        model_reused: false,
     }
 }
 
@@ -503,10 +514,12 @@ pub fn run_panorama(
     let manifest = crate::model::Manifest::bundled();
     let facts = facts_from_js(&facts)?;
     let (spec, sha) = crate::model::resolve_spec(model, &manifest, &facts).map_err(lib_err)?;
-    let model = crate::model::DepthModel::load(model, spec, sha, face_size).map_err(lib_err)?;
+    let (model, model_reused) = compiled::compiled_model(model, spec, sha, face_size).map_err(lib_err)?;
     let out = crate::pipeline::run_pipeline(rgb, &model, face_size, method, &RefineParams::default(), &mut |_| {})
         .map_err(lib_err)?;
-    Ok(output_of(out.refined, pano, Vec::new()))
+    let mut output = output_of(out.refined, pano, Vec::new());
+    output.model_reused = model_reused;
+    Ok(output)
 }
 
 /// Refines six per-face z-depth maps (`Float32Array`s of F·F metres, METHOD.md order) with the

@@ -610,6 +610,14 @@ async function runMode(mode) {
     check(/fastdepth\.onnx/.test(modelName), 'the dropped .onnx became the model', modelName);
     const msgHidden = await page.locator('#message').isHidden();
     check(msgHidden, 'the error message is cleared by a good run');
+    // The same model and panorama once more: the engine reuses the model it compiled (issue 14).
+    before = await marker(page);
+    await page.setInputFiles('#pano-input', file('pano512.png', 'image/png', pano512));
+    const reused = await waitResult(page, before);
+    const reusedRow = await page.locator('#timings tr', { hasText: 'model' }).first().textContent();
+    check(reused.modelReused && reused.median === again.median && /compiled by the run before/.test(reusedRow),
+      'the next run of the same model reuses its compiled model, with the same depth, and the timings say so',
+      JSON.stringify({ first: again.modelReused, next: reused.modelReused, medians: [again.median, reused.median], reusedRow }));
 
     // ---- two runs started at once never mix: the second input cancels the first
     if (mode === 'cpu') {

@@ -234,6 +234,10 @@ const asImageData = { width: 256, height: 128, data: new Uint8ClampedArray(room.
 const fromClamped = await estimateDepth(asImageData, small);
 assert.deepEqual(fromClamped.depth, fromPixels.depth, 'Uint8ClampedArray data gives the same depth');
 ok('estimateDepth of {width, height, data} (Uint8Array and Uint8ClampedArray)');
+assert.equal(result.modelReused, false, 'the first FastDepth run compiled its model');
+assert.equal(fromPixels.modelReused, false, 'another face size (64 after 273) compiles anew');
+assert.equal(fromClamped.modelReused, true, 'the same file, meaning and face size reuse the compiled model');
+ok('the next run with the same model file and face size reuses the compiled model (modelReused), with the same depth');
 
 // A panorama wider than workingWidth: worked on at that size, exported at the input's.
 const wide = rpg.synthRoom(5, 1024);

@@ -126,10 +126,11 @@ export async function everything(file: Blob, bitmap: ImageBitmap, modelBytes: Ui
     const backend: 'webgpu' | 'cpu' = r.backend;
     const why: string = r.backendReason;
     const total: number = r.timings.total + (r.timings.solve ?? 0);
+    const reused: boolean = r.modelReused;
     const merged: Float32Array = r.mergedDepth;
     const aligned: Float32Array = r.alignedDepth;
     const rgba: Uint8Array = r.rgba;
-    console.log(n, scale, backend, why, total, merged.length, aligned.length, rgba.length, r.method satisfies 'naive' | 'seam' | 'rpg360');
+    console.log(n, scale, backend, why, total, reused, merged.length, aligned.length, rgba.length, r.method satisfies 'naive' | 'seam' | 'rpg360');
     out.push(toPLY(r), toGLB(r), toPNG16(r), toPNG16Full(r), toEXR(r), toNormalsPNG(r));
     const sizes: [number, number, number, number] = [r.width, r.height, r.inputWidth, r.inputHeight];
     void sizes;
