@@ -31,33 +31,18 @@ pub fn sqrt(v: Vec4) -> Vec4 {
     }
 }
 
-/// The x, y and z of four vectors as three lane vectors.
+/// The x, y and z of four vectors as three lane vectors: the first three rows of
+/// [`transpose4`] of their registers (the w lanes land in the fourth, which is dropped).
 #[inline(always)]
-#[allow(unused_unsafe)]
 pub fn transpose(a: Vec3A, b: Vec3A, c: Vec3A, d: Vec3A) -> [Vec4; 3] {
-    #[cfg(target_arch = "x86_64")]
+    #[cfg(any(target_arch = "x86_64", all(target_arch = "wasm32", target_feature = "simd128")))]
     {
-        unsafe {
-            let (a, b, c, d): (__m128, __m128, __m128, __m128) = (a.into(), b.into(), c.into(), d.into());
-            let ab_lo = _mm_unpacklo_ps(a, b); // ax bx ay by
-            let cd_lo = _mm_unpacklo_ps(c, d); // cx dx cy dy
-            let ab_hi = _mm_unpackhi_ps(a, b); // az bz ..
-            let cd_hi = _mm_unpackhi_ps(c, d); // cz dz ..
-            [_mm_movelh_ps(ab_lo, cd_lo).into(), _mm_movehl_ps(cd_lo, ab_lo).into(), _mm_movelh_ps(ab_hi, cd_hi).into()]
-        }
-    }
-    #[cfg(all(target_arch = "wasm32", target_feature = "simd128"))]
-    {
-        let (a, b, c, d): (v128, v128, v128, v128) = (a.into(), b.into(), c.into(), d.into());
-        let ab_lo = i32x4_shuffle::<0, 4, 1, 5>(a, b); // ax bx ay by
-        let cd_lo = i32x4_shuffle::<0, 4, 1, 5>(c, d); // cx dx cy dy
-        let ab_hi = i32x4_shuffle::<2, 6, 3, 7>(a, b); // az bz ..
-        let cd_hi = i32x4_shuffle::<2, 6, 3, 7>(c, d); // cz dz ..
-        [
-            i32x4_shuffle::<0, 1, 4, 5>(ab_lo, cd_lo).into(),
-            i32x4_shuffle::<2, 3, 6, 7>(ab_lo, cd_lo).into(),
-            i32x4_shuffle::<0, 1, 4, 5>(ab_hi, cd_hi).into(),
-        ]
+        #[cfg(target_arch = "x86_64")]
+        let raw = |v: Vec3A| Vec4::from(__m128::from(v));
+        #[cfg(target_arch = "wasm32")]
+        let raw = |v: Vec3A| Vec4::from(v128::from(v));
+        let [x, y, z, _] = transpose4(raw(a), raw(b), raw(c), raw(d));
+        [x, y, z]
     }
     #[cfg(not(any(target_arch = "x86_64", all(target_arch = "wasm32", target_feature = "simd128"))))]
     {
