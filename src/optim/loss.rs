@@ -711,8 +711,8 @@ fn finish(
 
 /// One evaluation and, in the same pass over the pixels, each pixel's optimiser step: `step`
 /// gets pixel q's (D, n) as one vector, its optimiser state and (∂L/∂D, ∂L/∂n) as one vector,
-/// updates the state and returns the new (D, n) (the per-pixel gradient is never stored). n̂ and P of the updated variables are written for
-/// the next evaluation. Returns the loss at the variables before the step; ∂L/∂λ is in
+/// updates the state and returns the new (D, n) (the per-pixel gradient is never stored). n̂
+/// and P of the updated variables are written for the next evaluation. Returns the loss at the variables before the step; ∂L/∂λ is in
 /// `grad.scale`. The same arithmetic as [`loss_and_gradient_loaded`] followed by the step.
 #[allow(clippy::too_many_arguments)]
 pub(crate) fn loss_and_step<M: Send>(
