@@ -268,9 +268,7 @@ pub async fn estimate_depth(
         }
     };
     let _ = sink.report(Stage::Done).await;
-    let mut output = output_of(out.refined, pano, sink.finish());
-    output.model_reused = model_reused;
-    Ok(output)
+    Ok(output_of(out.refined, pano, sink.finish(), model_reused))
 }
 
 /// Bring-your-own per-face predictions (docs/wasm-api.md).
@@ -321,7 +319,7 @@ pub async fn refine_faces_with(
         }
     };
     let _ = sink.report(Stage::Done).await;
-    Ok(output_of(r, pano, sink.finish()))
+    Ok(output_of(r, pano, sink.finish(), false))
 }
 
 /// Whether `backend: 'auto'` would use WebGPU here, and why: `{ webgpu, adapter, reason }`

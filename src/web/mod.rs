@@ -428,7 +428,13 @@ impl RefineOutput {
     }
 }
 
-fn output_of(r: crate::optim::RefineResult, pano: Panorama, timings: Vec<(&'static str, f64)>) -> RefineOutput {
+/// The JS result of a run; `model_reused`: the run's model was the one the run before compiled.
+fn output_of(
+    r: crate::optim::RefineResult,
+    pano: Panorama,
+    timings: Vec<(&'static str, f64)>,
+    model_reused: bool,
+) -> RefineOutput {
     let Panorama { working: rgb, full } = pano;
     RefineOutput {
         method: r.method.to_string(),
@@ -448,7 +454,7 @@ fn output_of(r: crate::optim::RefineResult, pano: Panorama, timings: Vec<(&'stat
         face_index: r.face_index.pixels,
         levels: r.levels,
         timings,
-        model_reused: false,
+        model_reused,
     }
 }
 
@@ -517,9 +523,7 @@ pub fn run_panorama(
     let (model, model_reused) = compiled::compiled_model(model, spec, sha, face_size).map_err(lib_err)?;
     let out = crate::pipeline::run_pipeline(rgb, &model, face_size, method, &RefineParams::default(), &mut |_| {})
         .map_err(lib_err)?;
-    let mut output = output_of(out.refined, pano, Vec::new());
-    output.model_reused = model_reused;
-    Ok(output)
+    Ok(output_of(out.refined, pano, Vec::new(), model_reused))
 }
 
 /// Refines six per-face z-depth maps (`Float32Array`s of F·F metres, METHOD.md order) with the
@@ -536,5 +540,5 @@ pub fn refine_faces(
     let pano = decode_panorama_working(panorama, DEFAULT_WORKING_WIDTH).map_err(lib_err)?;
     let preds = predictions_from_js("refineFaces", &depth_faces, normal_faces.as_deref())?;
     let r = refine(&pano.working, &preds, method, &RefineParams::default(), &mut |_| {}).map_err(lib_err)?;
-    Ok(output_of(r, pano, Vec::new()))
+    Ok(output_of(r, pano, Vec::new(), false))
 }
