@@ -132,6 +132,17 @@ pub fn confidence(
     blur_clip_mask(&cos, depth_bar, valid, width, height, range_m, clip)
 }
 
+/// The confidence of a level whose faces came without model normals, before
+/// [`plane_fit_normals`] and [`planarity_confidence`] give it one: `clip[1]` where the depth is
+/// valid and in range, 0 elsewhere (the mask that [`blur_clip_mask`] applies).
+pub fn range_mask(depth_bar: &[f32], valid: &[bool], range_m: [f32; 2], clip: [f32; 2]) -> Vec<f32> {
+    depth_bar
+        .iter()
+        .zip(valid)
+        .map(|(&d, &ok)| if ok && d >= range_m[0] && d <= range_m[1] { clip[1] } else { 0.0 })
+        .collect()
+}
+
 /// The common end of both confidences: 5×5 blur, clip, 0 where depth is invalid or out of range.
 fn blur_clip_mask(
     raw: &[f32],

@@ -10,7 +10,7 @@ use glam::Vec3;
 use crate::geometry::{face_size_of, CubeFace, CubeView, ErpFaceMap, ErpGrid, FaceSet, Image};
 
 use super::confidence::{
-    confidence, normals_from_erp_depth, normals_from_face_depth, planarity_confidence, plane_fit_normals,
+    confidence, normals_from_erp_depth, normals_from_face_depth, planarity_confidence, plane_fit_normals, range_mask,
 };
 use super::graph::{grey, GeometryGuide, Graph};
 use super::views::{fuse, joint_scales, MergedView, ViewFaces};
@@ -172,9 +172,10 @@ pub fn level_grid(full: ErpGrid, l: usize) -> Result<ErpGrid, SolveError> {
     })
 }
 
-/// Sanitised faces: depth that is not finite or ≤ 0 becomes NaN; normals from the model where
-/// usable, else from the face depth. Returns the invalid count too.
-fn sanitise(preds: &FacePredictions, cam: CubeFace) -> (FaceSet<f32>, FaceSet<Vec3>, usize) {
+/// Sanitised faces: depth that is not finite or ≤ 0 becomes NaN; with model normals, the
+/// model's where usable, else from the face depth. Without model normals, none: the levels get
+/// theirs from plane fits ([`derive_normals_without_model`]). Returns the invalid count too.
+fn sanitise(preds: &FacePredictions, cam: CubeFace) -> (FaceSet<f32>, Option<FaceSet<Vec3>>, usize) {
     let face_size = cam.size();
     let mut invalid = 0;
     let depth: FaceSet<f32> = std::array::from_fn(|c| {
@@ -187,19 +188,18 @@ fn sanitise(preds: &FacePredictions, cam: CubeFace) -> (FaceSet<f32>, FaceSet<Ve
             }
         })
     });
-    let normals: FaceSet<Vec3> = std::array::from_fn(|c| {
-        let from_depth = normals_from_face_depth(&depth[c], cam);
-        match &preds.normals_cam {
-            Some(model) => Image::from_fn(face_size, face_size, |i, j| {
+    let normals = preds.normals_cam.as_ref().map(|model| -> FaceSet<Vec3> {
+        std::array::from_fn(|c| {
+            let from_depth = normals_from_face_depth(&depth[c], cam);
+            Image::from_fn(face_size, face_size, |i, j| {
                 let n = *model[c].at(i, j);
                 if n.is_finite() && n.length() > 1e-6 {
                     n.normalize()
                 } else {
                     *from_depth.at(i, j)
                 }
-            }),
-            None => from_depth,
-        }
+            })
+        })
     });
     (depth, normals, invalid)
 }
@@ -219,14 +219,14 @@ pub fn prepare(
 struct ViewInput {
     view: CubeView,
     depth: FaceSet<f32>,
-    normals: FaceSet<Vec3>,
-    model_normals: bool,
+    /// With model normals only.
+    normals: Option<FaceSet<Vec3>>,
 }
 
 impl ViewInput {
     fn merge(&self, grid: ErpGrid, face_size: usize) -> Result<MergedView, SolveError> {
         let map = ErpFaceMap::new_in_view(grid, face_size, self.view)?;
-        let merged = map.merge(&self.depth, Some(&self.normals))?;
+        let merged = map.merge(&self.depth, self.normals.as_ref())?;
         let depth = merged.radial_depth_m.pixels;
         Ok(MergedView {
             valid: depth.iter().map(|d| d.is_finite() && *d > 0.0).collect(),
@@ -298,14 +298,9 @@ pub fn prepare_views(
             });
         }
         invalid += bad;
-        inputs.push(ViewInput {
-            view: view.view,
-            depth: depth_faces,
-            normals: normal_faces,
-            model_normals: preds.normals_cam.is_some(),
-        });
+        inputs.push(ViewInput { view: view.view, depth: depth_faces, normals: normal_faces });
     }
-    let model_normals = inputs.iter().all(|v| v.model_normals);
+    let model_normals = inputs.iter().all(|v| v.normals.is_some());
 
     // Several views: one joint alignment at full resolution, used to fuse every level.
     let mut merged_full: Option<Vec<MergedView>> = None;
@@ -361,17 +356,17 @@ pub fn prepare_views(
         let dirs = grid.dirs();
         let normal_bar: Vec<Vec3> =
             normals.into_iter().zip(&dirs).map(|(n, s)| if n == Vec3::ZERO { -*s } else { n }).collect();
-        let from_depth = normals_from_erp_depth(&depth_bar, &dirs, w, h);
-        let conf = confidence(
-            &normal_bar,
-            &from_depth,
-            &depth_bar,
-            &valid,
-            w,
-            h,
-            [params.min_depth_m, params.max_depth_m],
-            params.confidence_clip,
-        );
+        let range_m = [params.min_depth_m, params.max_depth_m];
+        let conf = if model_normals {
+            let from_depth = normals_from_erp_depth(&depth_bar, &dirs, w, h);
+            confidence(&normal_bar, &from_depth, &depth_bar, &valid, w, h, range_m, params.confidence_clip)
+        } else {
+            // Without model normals, derive_normals_without_model gives n̄ and m once the
+            // scales are aligned; until then n̄ is −S and m the mask alone. (Normals of the face
+            // depth, merged and compared with the ERP depth's, were thrown away there: two
+            // thirds of `prepare` at 1024×512, benches/prep_passes.)
+            range_mask(&depth_bar, &valid, range_m, params.confidence_clip)
+        };
         let confidence_sum = conf.iter().sum::<f32>().max(1e-6);
         levels.push(Level {
             grid,
@@ -532,5 +527,53 @@ impl Problem {
     /// Gives the prepared levels back (the graphs are dropped).
     pub fn into_prepared(self) -> Prepared {
         self.prepared
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::geometry::{CubeFace, ErpGrid};
+    use crate::optim::{FacePredictions, Method};
+    use crate::synth::{simulate_model, ModelErrors, RoomScene};
+
+    /// Faces without model normals: `prepare` leaves n̄ = −S and m = the range mask (no normals
+    /// of the depth are compared with a placeholder), and `derive_normals_without_model` gives
+    /// every level plane-fit normals that match the room's and a confidence that varies.
+    #[test]
+    fn depth_only_levels_get_their_normals_and_confidence_from_the_plane_fits() {
+        let scene = RoomScene::random(6);
+        let grid = ErpGrid::from_width(256).unwrap();
+        let render = scene.render_erp(grid);
+        let sim = simulate_model(&scene.render_faces(CubeFace::new(64).unwrap()), &ModelErrors::default(), 6);
+        let preds = FacePredictions { z_depth_m: sim.z_depth_m, normals_cam: None, per_face_affine: false };
+        let params = RefineParams::default();
+        let mut prepared = prepare(&render.rgb, &preds, &params, Method::Rpg360).unwrap();
+        assert!(!prepared.model_normals);
+        for level in &prepared.levels {
+            assert!(level.normal_bar.iter().zip(&level.dirs).all(|(n, s)| *n == -*s));
+            for (i, &m) in level.confidence.iter().enumerate() {
+                let d = level.depth_bar[i];
+                let in_range = level.valid[i] && d >= params.min_depth_m && d <= params.max_depth_m;
+                assert_eq!(m, if in_range { params.confidence_clip[1] } else { 0.0 });
+            }
+        }
+        derive_normals_without_model(&mut prepared, &[1.0; 6], &params);
+        let finest = prepared.levels.last().unwrap();
+        // The room's normals at the finest level's pixels (the render is 256 wide, as it is).
+        let truth = &render.normals_world.pixels;
+        let median_cos = |normals: &[Vec3]| {
+            let mut c: Vec<f32> = normals.iter().zip(truth).map(|(a, b)| a.dot(*b)).collect();
+            crate::optim::linalg::median(&mut c, f32::total_cmp)
+        };
+        let fitted = median_cos(&finest.normal_bar);
+        let rays: Vec<Vec3> = finest.dirs.iter().map(|s| -*s).collect();
+        let placeholder = median_cos(&rays);
+        assert!(fitted > 0.93 && fitted > placeholder + 0.05, "median cos: plane fits {fitted}, −S {placeholder}");
+        for level in &prepared.levels {
+            let (lo, hi) = level.confidence.iter().fold((f32::MAX, f32::MIN), |(a, b), &m| (a.min(m), b.max(m)));
+            assert!(hi > lo, "the planarity confidence varies: {lo}..{hi}");
+            assert!(level.depth_only());
+        }
     }
 }
