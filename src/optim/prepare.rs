@@ -537,9 +537,9 @@ mod tests {
     use crate::optim::{FacePredictions, Method};
     use crate::synth::{simulate_model, ModelErrors, RoomScene};
 
-    /// Faces without model normals: `prepare` leaves n̄ = −S and m = the range mask (no normals
-    /// of the depth are compared with a placeholder), and `derive_normals_without_model` gives
-    /// every level plane-fit normals that match the room's and a confidence that varies.
+    /// Faces without model normals: `prepare` leaves n̄ = −S and m = the range mask (it derives
+    /// no normals of the face depth to merge and compare), and `derive_normals_without_model`
+    /// gives every level plane-fit normals closer to the room's and a confidence that varies.
     #[test]
     fn depth_only_levels_get_their_normals_and_confidence_from_the_plane_fits() {
         let scene = RoomScene::random(6);
