@@ -136,11 +136,12 @@ pub fn confidence(
 /// [`plane_fit_normals`] and [`planarity_confidence`] give it one: `clip[1]` where the depth is
 /// valid and in range, 0 elsewhere (the mask that [`blur_clip_mask`] applies).
 pub fn range_mask(depth_bar: &[f32], valid: &[bool], range_m: [f32; 2], clip: [f32; 2]) -> Vec<f32> {
-    depth_bar
-        .iter()
-        .zip(valid)
-        .map(|(&d, &ok)| if ok && d >= range_m[0] && d <= range_m[1] { clip[1] } else { 0.0 })
-        .collect()
+    depth_bar.iter().zip(valid).map(|(&d, &ok)| if in_range(ok, d, range_m) { clip[1] } else { 0.0 }).collect()
+}
+
+/// Whether a pixel takes part in a confidence at all: its depth is valid and within `range_m`.
+fn in_range(valid: bool, depth_m: f32, range_m: [f32; 2]) -> bool {
+    valid && depth_m >= range_m[0] && depth_m <= range_m[1]
 }
 
 /// The common end of both confidences: 5×5 blur, clip, 0 where depth is invalid or out of range.
@@ -157,14 +158,7 @@ fn blur_clip_mask(
     blurred
         .iter()
         .enumerate()
-        .map(|(i, &c)| {
-            let d = depth_bar[i];
-            if valid[i] && d >= range_m[0] && d <= range_m[1] {
-                c.clamp(clip[0], clip[1])
-            } else {
-                0.0
-            }
-        })
+        .map(|(i, &c)| if in_range(valid[i], depth_bar[i], range_m) { c.clamp(clip[0], clip[1]) } else { 0.0 })
         .collect()
 }
 
