@@ -8,6 +8,7 @@
 //! well-defined (relative) weighting instead of 0/0.
 
 use std::sync::atomic::{AtomicUsize, Ordering};
+use std::sync::OnceLock;
 
 use glam::{Vec3, Vec3A, Vec4};
 
@@ -33,6 +34,8 @@ pub struct Graph {
     weight: Vec<f32>,
     /// The largest row distance between a pixel and a stored neighbour (at most window/2).
     reach: usize,
+    /// [`Graph::measured_reach`] once measured: (the width it was measured for, the reach).
+    measured: OnceLock<(usize, usize)>,
 }
 
 /// The reverse adjacency of a [`Graph`].
@@ -281,7 +284,7 @@ impl Graph {
             }
             reach.fetch_max(chunk_reach, Ordering::Relaxed);
         });
-        Self { k, nbr, weight, reach: reach.into_inner() }
+        Self { k, nbr, weight, reach: reach.into_inner(), measured: OnceLock::new() }
     }
 
     /// Neighbours per pixel (K).
@@ -307,11 +310,50 @@ impl Graph {
         self.reach
     }
 
+    /// The largest row distance between a pixel and any of its stored neighbours on an image
+    /// `width` pixels wide, read from the neighbour lists themselves (not the builder's
+    /// [`Graph::reach`]); `usize::MAX` when a neighbour is no pixel of the image or `width`
+    /// does not divide the pixel count. One pass over the lists the first time, then kept, so
+    /// that the CPU edge pass can check its bands against it on every evaluation without
+    /// reading the lists again.
+    pub fn measured_reach(&self, width: usize) -> usize {
+        let &(measured_for, reach) = self.measured.get_or_init(|| (width, self.measure_reach(width)));
+        if measured_for == width {
+            reach
+        } else {
+            self.measure_reach(width)
+        }
+    }
+
+    fn measure_reach(&self, width: usize) -> usize {
+        let n = self.len();
+        if width == 0 || n % width != 0 {
+            return usize::MAX;
+        }
+        let row_len = width * self.k;
+        // Indices grow with the row, so a row's farthest neighbour row is that of its smallest
+        // or its largest neighbour index.
+        let per_row = par::map_range(n / width, |v| {
+            let row = &self.nbr[v * row_len..(v + 1) * row_len];
+            let lo = row.iter().copied().fold(u32::MAX, u32::min) as usize;
+            let hi = row.iter().copied().fold(0, u32::max) as usize;
+            if row.is_empty() {
+                0
+            } else if hi >= n {
+                usize::MAX
+            } else {
+                (v - (lo / width).min(v)).max(hi / width - (hi / width).min(v))
+            }
+        });
+        per_row.into_iter().max().unwrap_or(0)
+    }
+
     /// Test support: points edge `e` at pixel `j` unchecked, breaking the reach invariant on
     /// purpose (the edge pass must refuse such a graph rather than read outside its band).
     #[cfg(test)]
     pub(crate) fn point_edge_unchecked(&mut self, e: usize, j: u32) {
         self.nbr[e] = j;
+        self.measured = OnceLock::new();
     }
 
     /// Number of pixels.
@@ -480,6 +522,28 @@ mod tests {
     /// the lower index), the K first, then sorted by index. The same neighbours and the same
     /// weights bit for bit, on images narrower than the window (columns wrapping onto each
     /// other), at the poles, and for every window size up to the largest allowed.
+    /// The reach that the edge pass checks its bands against is read from the lists: the
+    /// builder's on a built graph, larger after an edge is pointed far away, and refused (MAX)
+    /// for a width that does not fit the image or a neighbour that is no pixel of it.
+    #[test]
+    fn measured_reach_reads_the_lists() {
+        for (sigma_texture, width) in [(0.002f32, 48usize), (0.07, 48), (0.07, 20)] {
+            let img = Image::from_fn(width, width / 2, |u, v| v as f32 / 24.0 + 0.01 * (u % 3) as f32);
+            let mut g = Graph::build(&img, 9, 20, sigma_texture, 3.0, None);
+            assert_eq!(g.measured_reach(width), g.reach(), "width {width}, σ {sigma_texture}");
+            // Kept: the same answer again, and another width measured without replacing it.
+            assert_eq!(g.measured_reach(width), g.reach());
+            assert_eq!(g.measured_reach(width + 1), usize::MAX, "a width that does not divide the pixels");
+            assert_eq!(g.measured_reach(width), g.reach());
+            let n = g.len();
+            // Pixel 1 (top row) at the last pixel (bottom row): the whole height away.
+            g.point_edge_unchecked(g.k(), (n - 1) as u32);
+            assert_eq!(g.measured_reach(width), width / 2 - 1);
+            g.point_edge_unchecked(g.k(), n as u32);
+            assert_eq!(g.measured_reach(width), usize::MAX, "a neighbour past the last pixel");
+        }
+    }
+
     #[test]
     fn graph_matches_a_plain_full_sort_selection() {
         let cases = [(64, 32, 9, 20), (40, 20, 3, 5), (12, 6, 9, 20), (70, 35, 31, 20), (6, 3, 5, 7)];

@@ -261,7 +261,7 @@ fn edge_pass_on(
             }
         }
         par::for_each_item(work, |(first, acc_base, own_planar, acc_piece)| {
-            let band = Band { first, graph, node, acc: acc_piece, acc_base, alpha };
+            let band = Band { first, graph, node, acc: acc_piece, acc_base, alpha, width };
             match kernel {
                 EdgeKernel::Lanes => band.run(own_planar),
                 // SAFETY: the kernel is chosen only where the CPU has AVX.
@@ -270,13 +270,6 @@ fn edge_pass_on(
             }
         });
     }
-}
-
-/// The smallest and the largest index in `nbr` ((u32::MAX, 0) when empty): two plain
-/// reductions, which the compiler turns into vector min/max.
-#[inline(always)]
-fn neighbour_range(nbr: &[u32]) -> (u32, u32) {
-    (nbr.iter().copied().fold(u32::MAX, u32::min), nbr.iter().copied().fold(0, u32::max))
 }
 
 /// One band of the edge pass: its pixels from `first` on, and the accumulators it may write
@@ -288,16 +281,20 @@ struct Band<'a> {
     acc: &'a mut [Acc],
     acc_base: usize,
     alpha: f32,
+    /// Pixels per image row.
+    width: usize,
 }
 
 impl Band<'_> {
     /// Checks once, for the whole band of `pixels` pixels, what [`pixel_edges`] relies on: the
     /// band's pixels and every neighbour of theirs lie in the rows it may write (`acc`), and
-    /// `node` covers them.
+    /// `node` covers them. The neighbours' rows come from the graph's measured reach (its lists
+    /// read once per graph, [`Graph::measured_reach`]), not from the lists on every evaluation:
+    /// every neighbour lies within that many rows of its pixel.
     #[inline(always)]
     fn check(&self, pixels: usize) {
-        let Band { first, graph, node, acc, acc_base, .. } = self;
-        let (first, acc_base, k) = (*first, *acc_base, graph.k());
+        let Band { first, graph, node, acc, acc_base, width, .. } = self;
+        let (first, acc_base, width) = (*first, *acc_base, *width);
         let node = &node[acc_base..];
         assert!(acc.len() <= node.len(), "the band's accumulators outrun its nodes");
         assert!(acc.len() <= u32::MAX as usize / std::mem::size_of::<Acc>(), "the band's bytes exceed u32 offsets");
@@ -306,11 +303,18 @@ impl Band<'_> {
             "band pixels {first}..{} outside its rows",
             first + pixels
         );
-        let nbr = &graph.neighbours()[first * k..(first + pixels) * k];
-        let (lo, hi) = neighbour_range(nbr);
+        if pixels == 0 {
+            return;
+        }
+        assert!(width > 0, "a band of an image 0 pixels wide");
+        let reach = graph.measured_reach(width);
+        assert!(reach != usize::MAX, "a neighbour that is no pixel of the image: outside the band's rows");
+        let (row_lo, row_hi) = (first / width, (first + pixels - 1) / width);
+        let lo = row_lo.saturating_sub(reach) * width;
+        let hi = row_hi.saturating_add(reach).saturating_add(1).saturating_mul(width).min(graph.len());
         assert!(
-            nbr.is_empty() || (lo as usize >= acc_base && (hi as usize) < acc_base + acc.len()),
-            "a neighbour of band pixels {first}..{} outside the band's rows",
+            lo >= acc_base && hi <= acc_base + acc.len(),
+            "a neighbour of band pixels {first}..{} (up to {reach} rows away) outside the band's rows",
             first + pixels
         );
     }
@@ -319,7 +323,7 @@ impl Band<'_> {
     #[inline(always)]
     fn run(self, planar: &mut [f32]) {
         self.check(planar.len());
-        let Band { first, graph, node, acc, acc_base, alpha } = self;
+        let Band { first, graph, node, acc, acc_base, alpha, .. } = self;
         let node = &node[acc_base..];
         let mut blocks = vec![([0u32; 4], Vec4::ZERO); graph.k().div_ceil(4)];
         for (local, planar_out) in planar.iter_mut().enumerate() {
@@ -338,7 +342,7 @@ impl Band<'_> {
     #[target_feature(enable = "avx")]
     unsafe fn run_avx(self, planar: &mut [f32]) {
         self.check(planar.len());
-        let Band { first, graph, node, acc, acc_base, alpha } = self;
+        let Band { first, graph, node, acc, acc_base, alpha, .. } = self;
         let node = &node[acc_base..];
         let mut pair_blocks = pairs::PairBlock::scratch(graph.k());
         let last_pixel = first + planar.len().saturating_sub(1);
@@ -1028,7 +1032,15 @@ mod tests {
             // A band of 7 pixels: three pairs, then the last pixel on its own.
             let band = |avx: bool| {
                 let (mut acc, mut planar) = (vec![Acc::default(); n], vec![0.0f32; 7]);
-                let b = Band { first: n / 2 + 3, graph: &graph, node: &node, acc: &mut acc, acc_base: 0, alpha: 0.7 };
+                let b = Band {
+                    first: n / 2 + 3,
+                    graph: &graph,
+                    node: &node,
+                    acc: &mut acc,
+                    acc_base: 0,
+                    alpha: 0.7,
+                    width,
+                };
                 if avx {
                     // SAFETY: AVX checked above.
                     unsafe { b.run_avx(&mut planar) }
