@@ -518,10 +518,6 @@ mod tests {
         }
     }
 
-    /// The builder against a plain one: every candidate of the window, sorted by weight (ties to
-    /// the lower index), the K first, then sorted by index. The same neighbours and the same
-    /// weights bit for bit, on images narrower than the window (columns wrapping onto each
-    /// other), at the poles, and for every window size up to the largest allowed.
     /// The reach that the edge pass checks its bands against is read from the lists: the
     /// builder's on a built graph, larger after an edge is pointed far away, and refused (MAX)
     /// for a width that does not fit the image or a neighbour that is no pixel of it.
@@ -544,6 +540,10 @@ mod tests {
         }
     }
 
+    /// The builder against a plain one: every candidate of the window, sorted by weight (ties to
+    /// the lower index), the K first, then sorted by index. The same neighbours and the same
+    /// weights bit for bit, on images narrower than the window (columns wrapping onto each
+    /// other), at the poles, and for every window size up to the largest allowed.
     #[test]
     fn graph_matches_a_plain_full_sort_selection() {
         let cases = [(64, 32, 9, 20), (40, 20, 3, 5), (12, 6, 9, 20), (70, 35, 31, 20), (6, 3, 5, 7)];
